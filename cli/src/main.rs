@@ -1,0 +1,34 @@
+//! `kinehand`: one tool, one subcommand module each.
+
+use clap::{Parser, Subcommand};
+
+mod commands;
+
+#[derive(Parser)]
+#[command(
+    name = "kinehand",
+    version,
+    about = "Model-based hand pose estimation: tools"
+)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand)]
+enum Command {
+    /// Fit the hand model to a dataset's joint labels (inverse kinematics).
+    Fit(commands::fit::FitArgs),
+    /// Hand-model demo: random hands through FKINE and back through IK.
+    Demo(commands::demo::DemoArgs),
+    /// Write the golden FKINE vectors both test suites read.
+    Golden(commands::golden::GoldenArgs),
+}
+
+fn main() -> anyhow::Result<()> {
+    match Cli::parse().command {
+        Command::Fit(a) => commands::fit::run(a),
+        Command::Demo(a) => commands::demo::run(a),
+        Command::Golden(a) => commands::golden::run(a),
+    }
+}

@@ -1,0 +1,171 @@
+//! `kinehand fit`, `demo` and `golden` as a user runs them: real processes, real NYU labels.
+
+use std::path::PathBuf;
+use std::process::{Command, Output};
+
+fn kinehand(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_kinehand"))
+        .args(args)
+        .output()
+        .expect("run kinehand")
+}
+
+fn nyu_labels() -> String {
+    let data = std::env::var_os("KINEHAND_DATA")
+        .map(PathBuf::from)
+        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
+    data.join("nyu/test_labels_uvd.txt").display().to_string()
+}
+
+fn last_line(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stdout)
+        .lines()
+        .last()
+        .unwrap_or_default()
+        .to_string()
+}
+
+/// Parses `mean residual X.XX mm, limit violations Y.YY% of frames, N frames, T.T s`.
+fn summary(line: &str) -> (f64, f64, usize) {
+    let nums: Vec<&str> = line
+        .split(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .filter(|s| !s.is_empty() && *s != ".")
+        .collect();
+    assert!(line.starts_with("mean residual "), "summary line: {line}");
+    assert!(line.ends_with(" s"), "summary line: {line}");
+    (
+        nums[0].parse().unwrap(),
+        nums[1].parse().unwrap(),
+        nums[2].parse().unwrap(),
+    )
+}
+
+#[test]
+fn fit_on_two_nyu_subjects_ends_with_the_summary_line() {
+    let out_dir = tempfile::tempdir().unwrap();
+    let json = out_dir.path().join("fit.json");
+    let o = kinehand(&[
+        "fit",
+        "--format",
+        "nyu",
+        "--labels",
+        &nyu_labels(),
+        "--frames",
+        "400",
+        "--subjects",
+        "0..200,200..400",
+        "--out",
+        json.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let (residual, violations, frames) = summary(&last_line(&o));
+    assert_eq!(frames, 400);
+    assert!(residual < 2.0, "mean residual {residual} mm");
+    assert_eq!(violations, 0.0, "limits are enforced");
+    let stdout = String::from_utf8_lossy(&o.stdout);
+    for joint in ["PTIP", "TPIP", "W", "Palm"] {
+        assert!(stdout.contains(joint), "table lacks {joint}");
+    }
+    let report: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).unwrap()).unwrap();
+    assert_eq!(report["params"].as_array().unwrap().len(), 400);
+    assert_eq!(report["params"][0].as_array().unwrap().len(), 61);
+    assert_eq!(report["subjects"].as_array().unwrap().len(), 2);
+}
+
+#[test]
+fn fit_with_free_limits_and_a_mean_shape_runs() {
+    for extra in [["--limits", "free"], ["--shape", "mean"]] {
+        let mut args = vec![
+            "fit",
+            "--format",
+            "nyu",
+            "--labels",
+            &*Box::leak(nyu_labels().into_boxed_str()),
+            "--frames",
+            "120",
+        ];
+        args.extend_from_slice(&extra);
+        let o = kinehand(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let (residual, violations, frames) = summary(&last_line(&o));
+        assert_eq!(frames, 120);
+        assert!(residual.is_finite() && (0.0..=100.0).contains(&violations));
+    }
+}
+
+#[test]
+fn bad_arguments_fail_with_a_clear_message() {
+    let labels = nyu_labels();
+    let cases: [(&[&str], &str); 3] = [
+        (&["--subjects", "0..10,5..20"], "overlaps"),
+        (&["--subjects", "10..5"], "empty or outside"),
+        (&["--subjects", "0-10"], "START..END"),
+    ];
+    for (extra, message) in cases {
+        let mut args = vec![
+            "fit", "--format", "nyu", "--labels", &labels, "--frames", "30",
+        ];
+        args.extend_from_slice(extra);
+        let o = kinehand(&args);
+        assert!(!o.status.success());
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(err.contains(message), "{err}");
+    }
+    let o = kinehand(&[
+        "fit",
+        "--format",
+        "nyu",
+        "--labels",
+        "/nonexistent/labels.txt",
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cannot read /nonexistent/labels.txt"));
+}
+
+#[test]
+fn the_demo_recovers_random_hands() {
+    let o = kinehand(&["demo", "--hands", "50"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let line = last_line(&o);
+    assert!(line.starts_with("demo: 50 hands, IK residual "), "{line}");
+    let known: f64 = line
+        .split("IK residual ")
+        .nth(1)
+        .and_then(|s| s.split(' ').next())
+        .and_then(|s| s.parse().ok())
+        .unwrap();
+    assert!(known < 0.1, "{line}");
+}
+
+#[test]
+fn the_committed_golden_file_is_what_golden_writes() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("g.json");
+    let o = kinehand(&["golden", "--out", path.to_str().unwrap()]);
+    assert!(o.status.success());
+    let fresh: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&path).unwrap()).unwrap();
+    let committed: serde_json::Value = serde_json::from_str(
+        &std::fs::read_to_string(
+            PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../hand/tests/golden/fkine.json"),
+        )
+        .unwrap(),
+    )
+    .unwrap();
+    assert_eq!(fresh["params"], committed["params"]);
+    let (a, b) = (
+        fresh["joints"].as_array().unwrap(),
+        committed["joints"].as_array().unwrap(),
+    );
+    assert_eq!(a.len(), b.len());
+    for (x, y) in a
+        .iter()
+        .flat_map(|h| h.as_array().unwrap())
+        .zip(b.iter().flat_map(|h| h.as_array().unwrap()))
+    {
+        for c in 0..3 {
+            assert!((x[c].as_f64().unwrap() - y[c].as_f64().unwrap()).abs() < 1e-9);
+        }
+    }
+}
