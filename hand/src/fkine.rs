@@ -257,7 +257,11 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
     if x.is_nan() || x.abs() >= 1.0e5 {
         return x.sin_cos();
     }
-    let k = (x * TWO_OVER_PI).round();
+    // Round to the nearest quadrant with the 1.5·2⁵² trick (no libm call, no SSE4.1 needed).
+    const MAGIC: f64 = 6_755_399_441_055_744.0;
+    let shifted = x * TWO_OVER_PI + MAGIC;
+    let quadrant = shifted.to_bits() & 3;
+    let k = shifted - MAGIC;
     let r = (x - k * PIO2_HI) - k * PIO2_LO;
     let z = r * r;
     let s = r + r
@@ -274,12 +278,10 @@ pub fn sin_cos(x: f64) -> (f64, f64) {
                     + z * (2.480_158_728_947_673e-5
                         + z * (-2.755_731_435_139_066_3e-7
                             + z * (2.087_572_321_298_175e-9 + z * -1.135_964_755_778_819_5e-11)))));
-    match (k as i64).rem_euclid(4) {
-        0 => (s, c),
-        1 => (c, -s),
-        2 => (-s, -c),
-        _ => (-c, s),
-    }
+    // Quadrant q: bit 0 swaps sin and cos (negating the new cos), bit 1 negates both.
+    let (s, c) = if quadrant & 1 == 0 { (s, c) } else { (c, -s) };
+    let sign = if quadrant & 2 == 0 { 1.0 } else { -1.0 };
+    (s * sign, c * sign)
 }
 
 /// Rodrigues' formula, the same rotation as `Rotation3::new`.

@@ -11,7 +11,7 @@
 use crate::error::{HandError, Result};
 use crate::fkine::{HandModel, Jacobian, Joints};
 use crate::joint_map::JointMap;
-use crate::joints::{Finger, Joint, N_JOINTS};
+use crate::joints::{Joint, N_JOINTS};
 use crate::limits::JointLimits;
 use crate::params::{self, HandParams, HandPose, HandShape, N_PARAMS};
 use nalgebra::{Matrix3, Rotation3, Vector3};
@@ -911,9 +911,4 @@ pub fn frames_outside_limits(params: &[HandParams], limits: &JointLimits) -> usi
                 .any(|(i, &a)| limits.violation(i, a) > 0.0)
         })
         .count()
-}
-
-#[allow(dead_code)]
-fn finger_of(i: usize) -> Finger {
-    Finger::ALL[(i - params::ANGLES.start) / 5]
 }

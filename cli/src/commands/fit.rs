@@ -62,6 +62,10 @@ pub struct FitArgs {
     shape: ShapeArg,
     #[arg(long, value_enum, default_value = "enforce")]
     limits: LimitsArg,
+    /// Weight of the rest-pose prior on the angles, mm² per rad² (regularises directions the
+    /// labels leave open).
+    #[arg(long, default_value_t = IkConfig::default().angle_prior)]
+    angle_prior: f64,
     /// Fit only the first N frames.
     #[arg(long)]
     frames: Option<usize>,
@@ -151,13 +155,17 @@ pub fn run(args: FitArgs) -> Result<()> {
     // Every fit is first made inside the limits; `--limits free` then lets it move to the
     // unconstrained optimum next to it (so "free" asks whether the limits bind, not whether
     // an unconstrained search from scratch lands in some mirrored or wrapped configuration).
-    let fitter = Fitter::new(&model, &map, IkConfig::default());
+    let config = IkConfig {
+        angle_prior: args.angle_prior,
+        ..IkConfig::default()
+    };
+    let fitter = Fitter::new(&model, &map, config.clone());
     let free_fitter = Fitter::new(
         &model,
         &map,
         IkConfig {
             limits: None,
-            ..IkConfig::default()
+            ..config
         },
     );
 
