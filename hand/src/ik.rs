@@ -250,6 +250,45 @@ impl<'a> Fitter<'a> {
         }
     }
 
+    /// Adds one frame's data term to the normal equations of `set`: JᵀJ (n × n, row-major)
+    /// into `jtj` and Jᵀr into `g`; `rows` is scratch of at least one row per Λ entry.
+    #[allow(clippy::too_many_arguments)]
+    fn accumulate(
+        &self,
+        set: &FreeSet,
+        joints: &Joints,
+        jac: &Jacobian,
+        targets: &[Vector3<f64>],
+        jtj: &mut [f64],
+        g: &mut [f64],
+        rows: &mut [[f64; 3]],
+    ) {
+        let n = set.indices.len();
+        for (e, (entry, t)) in self.map.entries.iter().zip(targets).enumerate() {
+            let r = combine(&entry.model, joints) - t;
+            let cols = &set.entry_cols[e];
+            for (c, &(_, li)) in cols.iter().enumerate() {
+                let mut d = Vector3::zeros();
+                for &(j, w) in &entry.model {
+                    d += jac.0[j.index()][li] * w;
+                }
+                rows[c] = [d.x, d.y, d.z];
+            }
+            for (c1, &(p1, _)) in cols.iter().enumerate() {
+                let d1 = rows[c1];
+                g[p1] += d1[0] * r.x + d1[1] * r.y + d1[2] * r.z;
+                for (c2, &(p2, _)) in cols.iter().enumerate().skip(c1) {
+                    let d2 = rows[c2];
+                    let v = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2];
+                    jtj[p1 * n + p2] += v;
+                    if p1 != p2 {
+                        jtj[p2 * n + p1] += v;
+                    }
+                }
+            }
+        }
+    }
+
     /// Levenberg–Marquardt over the parameters of `set`, from `p`; returns the final cost.
     fn solve(
         &self,
@@ -272,29 +311,15 @@ impl<'a> Fitter<'a> {
                 .fkine_with_jacobian(p, &mut ws.joints, &mut ws.jac);
             ws.jtj[..n * n].fill(0.0);
             ws.g[..n].fill(0.0);
-            for (e, (entry, t)) in self.map.entries.iter().zip(targets).enumerate() {
-                let r = combine(&entry.model, &ws.joints) - t;
-                let cols = &set.entry_cols[e];
-                for (c, &(_, li)) in cols.iter().enumerate() {
-                    let mut d = Vector3::zeros();
-                    for &(j, w) in &entry.model {
-                        d += ws.jac.0[j.index()][li] * w;
-                    }
-                    ws.rows[c] = [d.x, d.y, d.z];
-                }
-                for (c1, &(p1, _)) in cols.iter().enumerate() {
-                    let d1 = ws.rows[c1];
-                    ws.g[p1] += d1[0] * r.x + d1[1] * r.y + d1[2] * r.z;
-                    for (c2, &(p2, _)) in cols.iter().enumerate().skip(c1) {
-                        let d2 = ws.rows[c2];
-                        let v = d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2];
-                        ws.jtj[p1 * n + p2] += v;
-                        if p1 != p2 {
-                            ws.jtj[p2 * n + p1] += v;
-                        }
-                    }
-                }
-            }
+            let Workspace {
+                jac,
+                joints,
+                jtj,
+                g,
+                rows,
+                ..
+            } = ws;
+            self.accumulate(set, joints, jac, targets, jtj, g, rows);
             for (k, &i) in set.indices.iter().enumerate() {
                 if params::ANGLES.contains(&i) {
                     ws.jtj[k * n + k] += self.config.angle_prior;
@@ -703,27 +728,10 @@ impl<'a> Fitter<'a> {
                         q.set_shape(&shape);
                         self.model
                             .fkine_with_jacobian(&q, &mut ws.joints, &mut ws.jac);
-                        for (e, (entry, tt)) in self.map.entries.iter().zip(t).enumerate() {
-                            let r = combine(&entry.model, &ws.joints) - tt;
-                            let cols = &set.entry_cols[e];
-                            let mut rows = [[0.0; 3]; 24];
-                            for (c, &(_, li)) in cols.iter().enumerate() {
-                                let mut d = Vector3::zeros();
-                                for &(j, w) in &entry.model {
-                                    d += ws.jac.0[j.index()][li] * w;
-                                }
-                                rows[c] = [d.x, d.y, d.z];
-                            }
-                            for (c1, &(p1, _)) in cols.iter().enumerate() {
-                                let d1 = rows[c1];
-                                g[p1] += d1[0] * r.x + d1[1] * r.y + d1[2] * r.z;
-                                for (c2, &(p2, _)) in cols.iter().enumerate() {
-                                    let d2 = rows[c2];
-                                    jtj[p1 * n + p2] +=
-                                        d1[0] * d2[0] + d1[1] * d2[1] + d1[2] * d2[2];
-                                }
-                            }
-                        }
+                        let Workspace {
+                            jac, joints, rows, ..
+                        } = &mut ws;
+                        self.accumulate(set, joints, jac, t, &mut jtj, &mut g, rows);
                         (jtj, g, ws)
                     },
                 )

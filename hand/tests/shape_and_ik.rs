@@ -210,3 +210,37 @@ fn wrong_target_counts_and_nan_targets_are_errors() {
         Err(HandError::NoFrames)
     ));
 }
+
+#[test]
+fn entries_that_combine_several_joints_fit_with_a_shared_shape() {
+    use kinehand_hand::joint_map::MapEntry;
+    // The HANDS 2017 map plus a palm centre made of the wrist and the four finger MCPs.
+    let mut map = DatasetFormat::Hands17.joint_map();
+    map.entries.push(MapEntry {
+        name: "Palm".to_string(),
+        model: vec![
+            (Joint::W, 0.2),
+            (Joint::IMCP, 0.2),
+            (Joint::MMCP, 0.2),
+            (Joint::RMCP, 0.2),
+            (Joint::PMCP, 0.2),
+        ],
+        dataset: vec![(21, 1.0)],
+    });
+    map.dataset_names.push("Palm");
+    let model = HandModel::default();
+    let fitter = Fitter::new(&model, &map, IkConfig::default());
+    let lim = JointLimits::default();
+    let mut rng = rand::rngs::StdRng::seed_from_u64(4);
+    let shape = random_shape(&mut rng);
+    let mut targets = Vec::new();
+    for _ in 0..60 {
+        let p = HandParams::from_parts(&shape, &random_pose(&mut rng, &lim, 0.02));
+        let mut t = Vec::new();
+        map.model_points_into(&model.fkine(&p), &mut t);
+        targets.extend(t);
+    }
+    let out = fitter.fit_frames(&targets, &ShapeMode::Shared).unwrap();
+    let mean = out.residuals_mm.iter().sum::<f64>() / out.residuals_mm.len() as f64;
+    assert!(mean < 0.1, "mean residual {mean} mm");
+}
