@@ -6,10 +6,13 @@
 
 /// Intrinsics and projections.
 pub mod camera;
+/// Depth frames.
+pub mod depth;
 /// Label files of the public datasets.
 pub mod labels;
 
 pub use camera::Intrinsics;
+pub use depth::DepthFrame;
 pub use labels::{read_labels, DataError, Labels};
 
 /// Where the shared public data lives: `$KINEHAND_DATA`, else `../shared/data` relative to

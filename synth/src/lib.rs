@@ -1,0 +1,1 @@
+//! Synthetic depth frames of hands (being written).
