@@ -23,6 +23,8 @@ enum Command {
     Demo(commands::demo::DemoArgs),
     /// Write the golden FKINE vectors both test suites read.
     Golden(commands::golden::GoldenArgs),
+    /// A PNG of a frame or its pre-processed crop with the labels drawn on it.
+    View(commands::view::ViewArgs),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -30,5 +32,6 @@ fn main() -> anyhow::Result<()> {
         Command::Fit(a) => commands::fit::run(a),
         Command::Demo(a) => commands::demo::run(a),
         Command::Golden(a) => commands::golden::run(a),
+        Command::View(a) => commands::view::run(a),
     }
 }

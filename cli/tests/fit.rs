@@ -169,3 +169,41 @@ fn the_committed_golden_file_is_what_golden_writes() {
         }
     }
 }
+
+#[test]
+fn view_writes_pictures_of_the_raw_nyu_frame_and_its_crop() {
+    let dir = tempfile::tempdir().unwrap();
+    let root = PathBuf::from(nyu_labels()).parent().unwrap().to_path_buf();
+    for (extra, size) in [(vec![], (640, 480)), (vec!["--crop"], (528, 528))] {
+        let out = dir.path().join("v.png");
+        let mut args = vec![
+            "view",
+            "--format",
+            "nyu",
+            "--root",
+            root.to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let o = kinehand(&args);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let img = image::open(&out).unwrap();
+        assert_eq!((img.width(), img.height()), size);
+    }
+    // A frame whose image is not there is a clear error.
+    let o = kinehand(&[
+        "view",
+        "--format",
+        "nyu",
+        "--root",
+        root.to_str().unwrap(),
+        "--frame",
+        "5",
+        "--out",
+        dir.path().join("x.png").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(err.contains("depth_1_0000006.png"), "{err}");
+}

@@ -10,6 +10,16 @@ pub mod camera;
 pub mod depth;
 /// Label files of the public datasets.
 pub mod labels;
+/// Hand localization: the hand centre from labels, a hint, a previous pose or the frame itself.
+pub mod localize;
+/// Pictures of frames and crops with skeletons, for people.
+pub mod picture;
+/// The paper's pre-processing: R_CAM, the cube, the 176×176 crop, and its inverse.
+pub mod preprocess;
+/// Dataset readers: depth frames with their labels, one interface for all formats.
+pub mod readers;
+/// The training-set shard format (`.npy` arrays in a folder).
+pub mod shards;
 
 pub use camera::Intrinsics;
 pub use depth::DepthFrame;

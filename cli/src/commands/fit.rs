@@ -1,6 +1,7 @@
 //! `kinehand fit`: inverse kinematics over a label file, a residual table per joint, and the
 //! closing summary line.
 
+use super::Format;
 use anyhow::{bail, Context, Result};
 use clap::{Args, ValueEnum};
 use kinehand_data::read_labels;
@@ -11,25 +12,6 @@ use nalgebra::Vector3;
 use serde::Serialize;
 use std::path::PathBuf;
 use std::time::Instant;
-
-#[derive(Clone, Copy, ValueEnum)]
-pub enum Format {
-    Nyu,
-    Icvl,
-    Msra,
-    Hands17,
-}
-
-impl From<Format> for DatasetFormat {
-    fn from(f: Format) -> Self {
-        match f {
-            Format::Nyu => DatasetFormat::Nyu,
-            Format::Icvl => DatasetFormat::Icvl,
-            Format::Msra => DatasetFormat::Msra,
-            Format::Hands17 => DatasetFormat::Hands17,
-        }
-    }
-}
 
 #[derive(Clone, Copy, PartialEq, ValueEnum)]
 pub enum ShapeArg {

@@ -1,3 +1,27 @@
 pub mod demo;
 pub mod fit;
 pub mod golden;
+pub mod view;
+
+use clap::ValueEnum;
+use kinehand_hand::joint_map::DatasetFormat;
+
+/// A dataset format on the command line.
+#[derive(Clone, Copy, ValueEnum)]
+pub enum Format {
+    Nyu,
+    Icvl,
+    Msra,
+    Hands17,
+}
+
+impl From<Format> for DatasetFormat {
+    fn from(f: Format) -> Self {
+        match f {
+            Format::Nyu => DatasetFormat::Nyu,
+            Format::Icvl => DatasetFormat::Icvl,
+            Format::Msra => DatasetFormat::Msra,
+            Format::Hands17 => DatasetFormat::Hands17,
+        }
+    }
+}

@@ -1,0 +1,310 @@
+//! Hand localization: the hand centre (COM, camera mm) of a depth frame from
+//! - ground-truth joints (training, as the paper: the bounding box of the projected joints,
+//!   its centre in the image, depth by clustering the depths inside it),
+//! - a hint the frame carries (a COM in uvd, or a bounding box),
+//! - the previous frame's pose (tracking: the joints' box, as for ground truth),
+//! - nothing (automatic: the hand as the closest object — the nearest valid depth, a depth band
+//!   behind it, the connected region there, and the centre of that region's points near it).
+//!
+//! Buffers live in a [`Localizer`], so nothing is allocated per frame once they have grown.
+
+use crate::depth::DepthFrame;
+use nalgebra::Vector3;
+use thiserror::Error;
+
+#[derive(Debug, Error, PartialEq)]
+#[non_exhaustive]
+pub enum LocalizeError {
+    #[error("no valid depth inside the box ({u0}, {v0})–({u1}, {v1})")]
+    EmptyBox {
+        u0: usize,
+        v0: usize,
+        u1: usize,
+        v1: usize,
+    },
+    #[error("the frame has no valid depth")]
+    EmptyFrame,
+    #[error("the joints or hint are not finite or behind the camera")]
+    BadInput,
+}
+
+pub type Result<T> = std::result::Result<T, LocalizeError>;
+
+/// A pixel box, inclusive.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PixelBox {
+    pub u0: f64,
+    pub v0: f64,
+    pub u1: f64,
+    pub v1: f64,
+}
+
+/// Settings of localization.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct LocalizeConfig {
+    /// Depths further apart than this start a new cluster, mm.
+    pub cluster_gap_mm: f64,
+    /// Margin around the joints' box, pixels.
+    pub box_margin_px: f64,
+    /// Automatic: the depth band behind the nearest valid depth, mm.
+    pub band_mm: f64,
+    /// Automatic: pixels that must lie within 10 mm of a depth for it to count as the nearest
+    /// (flying pixels and noise do not).
+    pub min_support_px: usize,
+    /// Automatic: radius around the centre that counts as the hand, mm.
+    pub hand_radius_mm: f64,
+}
+
+impl Default for LocalizeConfig {
+    fn default() -> Self {
+        LocalizeConfig {
+            cluster_gap_mm: 30.0,
+            box_margin_px: 4.0,
+            band_mm: 150.0,
+            min_support_px: 30,
+            hand_radius_mm: 110.0,
+        }
+    }
+}
+
+/// Localization with reusable buffers.
+#[derive(Debug, Clone, Default)]
+pub struct Localizer {
+    pub config: LocalizeConfig,
+    depths: Vec<f64>,
+    mask: Vec<u8>,
+    stack: Vec<u32>,
+    points: Vec<Vector3<f64>>,
+}
+
+impl Localizer {
+    pub fn new(config: LocalizeConfig) -> Self {
+        Localizer {
+            config,
+            ..Default::default()
+        }
+    }
+
+    /// From 3D joints (ground truth or the previous frame's pose).
+    pub fn centre_from_joints(
+        &mut self,
+        frame: &DepthFrame,
+        joints: &[Vector3<f64>],
+    ) -> Result<Vector3<f64>> {
+        if joints.is_empty()
+            || joints
+                .iter()
+                .any(|j| !j.iter().all(|v| v.is_finite()) || j.z <= 0.0)
+        {
+            return Err(LocalizeError::BadInput);
+        }
+        let k = &frame.intrinsics;
+        let mut b = PixelBox {
+            u0: f64::INFINITY,
+            v0: f64::INFINITY,
+            u1: f64::NEG_INFINITY,
+            v1: f64::NEG_INFINITY,
+        };
+        let (mut zmin, mut zmax) = (f64::INFINITY, f64::NEG_INFINITY);
+        for j in joints {
+            let p = k.xyz_to_uvd(j);
+            b.u0 = b.u0.min(p.x);
+            b.u1 = b.u1.max(p.x);
+            b.v0 = b.v0.min(p.y);
+            b.v1 = b.v1.max(p.y);
+            zmin = zmin.min(j.z);
+            zmax = zmax.max(j.z);
+        }
+        let m = self.config.box_margin_px;
+        b = PixelBox {
+            u0: b.u0 - m,
+            v0: b.v0 - m,
+            u1: b.u1 + m,
+            v1: b.v1 + m,
+        };
+        self.centre_in_box(frame, &b, Some((zmin, zmax)))
+    }
+
+    /// From a bounding-box hint: its centre in the image, depth of the nearest substantial
+    /// cluster inside it.
+    pub fn centre_from_box(&mut self, frame: &DepthFrame, b: &PixelBox) -> Result<Vector3<f64>> {
+        if ![b.u0, b.v0, b.u1, b.v1].iter().all(|v| v.is_finite()) {
+            return Err(LocalizeError::BadInput);
+        }
+        self.centre_in_box(frame, b, None)
+    }
+
+    /// From a COM hint in (u, v, d).
+    pub fn centre_from_uvd(frame: &DepthFrame, uvd: &Vector3<f64>) -> Result<Vector3<f64>> {
+        if !uvd.iter().all(|v| v.is_finite()) || uvd.z <= 0.0 {
+            return Err(LocalizeError::BadInput);
+        }
+        Ok(frame.intrinsics.uvd_to_xyz(uvd.x, uvd.y, uvd.z))
+    }
+
+    fn centre_in_box(
+        &mut self,
+        frame: &DepthFrame,
+        b: &PixelBox,
+        depth_range: Option<(f64, f64)>,
+    ) -> Result<Vector3<f64>> {
+        let (w, h) = (frame.width(), frame.height());
+        let clip = |x: f64, n: usize| x.round().clamp(0.0, n as f64 - 1.0) as usize;
+        let (u0, u1, v0, v1) = (clip(b.u0, w), clip(b.u1, w), clip(b.v0, h), clip(b.v1, h));
+        self.depths.clear();
+        for v in v0..=v1 {
+            for u in u0..=u1 {
+                if let Some(d) = frame.depth_mm(u, v) {
+                    self.depths.push(d);
+                }
+            }
+        }
+        if self.depths.is_empty() {
+            return Err(LocalizeError::EmptyBox { u0, v0, u1, v1 });
+        }
+        self.depths.sort_unstable_by(f64::total_cmp);
+        let gap = self.config.cluster_gap_mm;
+        // Clusters as index ranges of the sorted depths.
+        let mut best: Option<(usize, usize)> = None;
+        let mut start = 0;
+        let total = self.depths.len();
+        for i in 1..=total {
+            if i == total || self.depths[i] - self.depths[i - 1] > gap {
+                let (lo, hi) = (self.depths[start], self.depths[i - 1]);
+                let size = i - start;
+                let better = match depth_range {
+                    // The biggest cluster that overlaps the joints' depths.
+                    Some((zmin, zmax)) => {
+                        hi >= zmin - gap
+                            && lo <= zmax + gap
+                            && best.is_none_or(|(s, e)| size > e - s)
+                    }
+                    // The nearest cluster holding at least a tenth of the box.
+                    None => best.is_none() && size * 10 >= total,
+                };
+                if better {
+                    best = Some((start, i));
+                }
+                start = i;
+            }
+        }
+        let (s, e) = best.unwrap_or((0, total));
+        let depth = self.depths[s..e].iter().sum::<f64>() / (e - s) as f64;
+        let (uc, vc) = (0.5 * (b.u0 + b.u1), 0.5 * (b.v0 + b.v1));
+        Ok(frame.intrinsics.uvd_to_xyz(uc, vc, depth))
+    }
+
+    /// Automatic: the hand as the closest object.
+    pub fn automatic(&mut self, frame: &DepthFrame) -> Result<Vector3<f64>> {
+        let (w, h) = (frame.width(), frame.height());
+        let unit = frame.depth_unit_mm;
+        // The nearest depth with support: the smallest d with `min_support_px` pixels in
+        // [d, d + 10 mm].
+        self.depths.clear();
+        self.depths.extend(
+            frame
+                .pixels
+                .iter()
+                .filter(|&&p| p != 0)
+                .map(|&p| f64::from(p) * unit),
+        );
+        if self.depths.is_empty() {
+            return Err(LocalizeError::EmptyFrame);
+        }
+        self.depths.sort_unstable_by(f64::total_cmp);
+        let need = self.config.min_support_px.min(self.depths.len()) - 1;
+        let near = (0..self.depths.len() - need)
+            .find(|&i| self.depths[i + need] - self.depths[i] <= 10.0)
+            .map(|i| self.depths[i])
+            .unwrap_or(self.depths[0]);
+        let far = near + self.config.band_mm;
+
+        // Region: 4-connected pixels inside the band, grown from the pixels at the nearest
+        // depth (all seeds, so a noisy hand stays one region).
+        self.mask.clear();
+        self.mask.resize(w * h, 0);
+        self.stack.clear();
+        for (i, &p) in frame.pixels.iter().enumerate() {
+            if p != 0 {
+                let d = f64::from(p) * unit;
+                if d >= near && d <= far {
+                    self.mask[i] = 1;
+                    if d <= near + 10.0 {
+                        self.mask[i] = 2;
+                        self.stack.push(i as u32);
+                    }
+                }
+            }
+        }
+        // Keep the largest seeded component: flood from each seed not yet visited.
+        let mut best_points: Vec<Vector3<f64>> = Vec::new();
+        let seeds = std::mem::take(&mut self.stack);
+        let k = frame.intrinsics;
+        for &seed in &seeds {
+            if self.mask[seed as usize] == 3 {
+                continue;
+            }
+            self.points.clear();
+            self.stack.clear();
+            self.stack.push(seed);
+            self.mask[seed as usize] = 3;
+            while let Some(i) = self.stack.pop() {
+                let i = i as usize;
+                let (u, v) = (i % w, i / w);
+                let d = f64::from(frame.pixels[i]) * unit;
+                self.points.push(k.uvd_to_xyz(u as f64, v as f64, d));
+                let visit = |j: usize, stack: &mut Vec<u32>, mask: &mut Vec<u8>| {
+                    if mask[j] == 1 || mask[j] == 2 {
+                        mask[j] = 3;
+                        stack.push(j as u32);
+                    }
+                };
+                if u > 0 {
+                    visit(i - 1, &mut self.stack, &mut self.mask);
+                }
+                if u + 1 < w {
+                    visit(i + 1, &mut self.stack, &mut self.mask);
+                }
+                if v > 0 {
+                    visit(i - w, &mut self.stack, &mut self.mask);
+                }
+                if v + 1 < h {
+                    visit(i + w, &mut self.stack, &mut self.mask);
+                }
+            }
+            if self.points.len() > best_points.len() {
+                std::mem::swap(&mut best_points, &mut self.points);
+            }
+        }
+        self.stack = seeds;
+        if best_points.is_empty() {
+            return Err(LocalizeError::EmptyFrame);
+        }
+        // Centre: start at the region's nearest part and move to the mean of the region's points
+        // within the hand radius, a few times (the forearm behind stays out).
+        let nearest = best_points
+            .iter()
+            .min_by(|a, b| a.z.total_cmp(&b.z))
+            .copied()
+            .expect("non-empty");
+        let r2 = self.config.hand_radius_mm.powi(2);
+        let mut c = nearest;
+        for _ in 0..10 {
+            let (mut sum, mut n) = (Vector3::zeros(), 0usize);
+            for p in &best_points {
+                if (p - c).norm_squared() <= r2 {
+                    sum += p;
+                    n += 1;
+                }
+            }
+            let next = sum / n.max(1) as f64;
+            let moved = (next - c).norm();
+            c = next;
+            if moved < 0.5 {
+                break;
+            }
+        }
+        self.points = best_points;
+        Ok(c)
+    }
+}

@@ -1,0 +1,432 @@
+//! The training-set shard format: pre-processed samples as `.npy` arrays in one folder.
+//!
+//! A shard is the group of files `shard_NNNNN_<array>.npy` (index zero-padded to 5 digits,
+//! counting from 0), every array with the same first dimension N (the shard's sample count;
+//! every shard but the last holds exactly the writer's shard size). All arrays are C order,
+//! little-endian, `.npy` version 1 (`numpy.load` reads them as they are):
+//!
+//! | array | dtype | shape | meaning |
+//! |---|---|---|---|
+//! | `images` | `<f4` | (N, 176, 176) | the pre-processed depth crop, row-major (row = cube y, down; column = cube x, right), values in [−1, 1], background +1 (see [`crate::preprocess`]) |
+//! | `joints_cube` | `<f4` | (N, 21, 3) | the 21 joints (HANDS 2017 order) in the cube frame `R_CAM·(p − COM)`, mm |
+//! | `com` | `<f4` | (N, 3) | the hand centre (COM), camera frame, mm |
+//! | `r_cam` | `<f4` | (N, 3, 3) | R_CAM, row-major: `cube = r_cam @ (p − com)` |
+//! | `subject` | `<i4` | (N,) | subject (hand) id, for seen/unseen splits |
+//! | `t` | `<f4` | (N, 3) | ground-truth translation MMCP − COM in the cube frame, mm |
+//! | `alpha_z` | `<f4` | (N,) | ground-truth in-plane angle of MTIP − MMCP from +x, rad |
+//! | `scale` | `<f4` | (N,) | ground-truth hand scale s |
+//! | `params` | `<f4` | (N, 61) | hand parameters Λ (SPEC §3 order); a row of NaN where unknown |
+//! | `has_params` | `\|u1` | (N,) | 1 where the `params` row is known, else 0 |
+//!
+//! [`ShardWriter`](crate::shards::ShardWriter) also writes `README.txt` into the folder: this table in plain text, plus
+//! the shard size and, after [`ShardWriter::finish`](crate::shards::ShardWriter::finish), the shard and sample counts. Each array
+//! is written to a `.partial` file and renamed when complete, so a crashed writer leaves no
+//! complete-looking truncated array. [`read_shard`](crate::shards::read_shard) reads one shard back (checking dtypes and
+//! shapes), [`shard_indices`](crate::shards::shard_indices) lists the shards present.
+
+use std::fs::File;
+use std::io::{BufReader, BufWriter};
+use std::path::{Path, PathBuf};
+use thiserror::Error;
+
+/// Side of the square image, pixels.
+pub const IMAGE_SIZE: usize = 176;
+/// Joints per sample.
+pub const JOINTS: usize = 21;
+/// Hand parameters per sample.
+pub const PARAMS: usize = 61;
+
+/// The arrays of a shard, in file-name order of the module table.
+pub const ARRAYS: [&str; 10] = [
+    "images",
+    "joints_cube",
+    "com",
+    "r_cam",
+    "subject",
+    "t",
+    "alpha_z",
+    "scale",
+    "params",
+    "has_params",
+];
+
+#[derive(Debug, Error)]
+#[non_exhaustive]
+pub enum ShardError {
+    #[error("{path}: {source}")]
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
+    #[error("the shard size must be at least 1")]
+    ZeroShardSize,
+    #[error("{dir} already holds shard files; write into an empty or new folder")]
+    NotEmpty { dir: PathBuf },
+    #[error("sample image has {found} values, expected {expected} (176×176)")]
+    ImageLength { expected: usize, found: usize },
+    #[error("{path}: dtype {found}, expected {expected}")]
+    Dtype {
+        path: PathBuf,
+        expected: String,
+        found: String,
+    },
+    #[error("{path}: shape {found:?}, expected {expected:?} (N = the shard's sample count)")]
+    Shape {
+        path: PathBuf,
+        expected: Vec<u64>,
+        found: Vec<u64>,
+    },
+    #[error("{path}: has_params[{row}] is {value}, expected 0 or 1")]
+    BadFlag {
+        path: PathBuf,
+        row: usize,
+        value: u8,
+    },
+}
+
+pub type Result<T> = std::result::Result<T, ShardError>;
+
+/// One training sample as stored in a shard.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ShardSample {
+    /// `IMAGE_SIZE²` values, row-major.
+    pub image: Vec<f32>,
+    pub joints_cube: [[f32; 3]; JOINTS],
+    pub com: [f32; 3],
+    /// Row-major.
+    pub r_cam: [[f32; 3]; 3],
+    pub subject: i32,
+    pub t: [f32; 3],
+    pub alpha_z: f32,
+    pub scale: f32,
+    /// Λ where known (stored as a NaN row with `has_params` 0 where not).
+    pub params: Option<[f32; PARAMS]>,
+}
+
+/// What a finished writer wrote.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ShardSummary {
+    pub shards: usize,
+    pub samples: usize,
+    pub shard_size: usize,
+}
+
+/// The path of one array of one shard.
+pub fn shard_path(dir: &Path, index: usize, array: &str) -> PathBuf {
+    dir.join(format!("shard_{index:05}_{array}.npy"))
+}
+
+/// Buffers samples and writes a shard every `shard_size` of them; [`finish`](Self::finish)
+/// writes the rest. Samples still buffered when a writer is dropped without `finish` are lost.
+#[derive(Debug)]
+pub struct ShardWriter {
+    dir: PathBuf,
+    shard_size: usize,
+    buffer: Vec<ShardSample>,
+    shards: usize,
+    samples: usize,
+}
+
+impl ShardWriter {
+    /// Creates `dir` (and its parents) if needed; it must not already hold `shard_*` files.
+    pub fn create(dir: &Path, shard_size: usize) -> Result<Self> {
+        if shard_size == 0 {
+            return Err(ShardError::ZeroShardSize);
+        }
+        let io = |source| ShardError::Io {
+            path: dir.to_path_buf(),
+            source,
+        };
+        std::fs::create_dir_all(dir).map_err(io)?;
+        for entry in std::fs::read_dir(dir).map_err(io)? {
+            if entry
+                .map_err(io)?
+                .file_name()
+                .to_string_lossy()
+                .starts_with("shard_")
+            {
+                return Err(ShardError::NotEmpty {
+                    dir: dir.to_path_buf(),
+                });
+            }
+        }
+        let w = ShardWriter {
+            dir: dir.to_path_buf(),
+            shard_size,
+            buffer: Vec::with_capacity(shard_size),
+            shards: 0,
+            samples: 0,
+        };
+        w.write_readme(None)?;
+        Ok(w)
+    }
+
+    pub fn dir(&self) -> &Path {
+        &self.dir
+    }
+
+    /// Shards written so far.
+    pub fn shards_written(&self) -> usize {
+        self.shards
+    }
+
+    /// Adds a sample; writes a shard when `shard_size` are buffered.
+    pub fn push(&mut self, sample: ShardSample) -> Result<()> {
+        let expected = IMAGE_SIZE * IMAGE_SIZE;
+        if sample.image.len() != expected {
+            return Err(ShardError::ImageLength {
+                expected,
+                found: sample.image.len(),
+            });
+        }
+        self.buffer.push(sample);
+        if self.buffer.len() == self.shard_size {
+            self.flush()?;
+        }
+        Ok(())
+    }
+
+    /// Writes the buffered samples as a last (smaller) shard, if any, and the final README.
+    pub fn finish(mut self) -> Result<ShardSummary> {
+        if !self.buffer.is_empty() {
+            self.flush()?;
+        }
+        let summary = ShardSummary {
+            shards: self.shards,
+            samples: self.samples,
+            shard_size: self.shard_size,
+        };
+        self.write_readme(Some(summary))?;
+        Ok(summary)
+    }
+
+    fn flush(&mut self) -> Result<()> {
+        let b = &self.buffer;
+        let n = b.len() as u64;
+        let s = IMAGE_SIZE as u64;
+        let i = self.shards;
+        let d = &self.dir;
+        write_npy(
+            &shard_path(d, i, "images"),
+            &[n, s, s],
+            b.iter().flat_map(|x| x.image.iter().copied()),
+        )?;
+        write_npy(
+            &shard_path(d, i, "joints_cube"),
+            &[n, JOINTS as u64, 3],
+            b.iter().flat_map(|x| x.joints_cube.into_iter().flatten()),
+        )?;
+        write_npy(
+            &shard_path(d, i, "com"),
+            &[n, 3],
+            b.iter().flat_map(|x| x.com),
+        )?;
+        write_npy(
+            &shard_path(d, i, "r_cam"),
+            &[n, 3, 3],
+            b.iter().flat_map(|x| x.r_cam.into_iter().flatten()),
+        )?;
+        write_npy(
+            &shard_path(d, i, "subject"),
+            &[n],
+            b.iter().map(|x| x.subject),
+        )?;
+        write_npy(&shard_path(d, i, "t"), &[n, 3], b.iter().flat_map(|x| x.t))?;
+        write_npy(
+            &shard_path(d, i, "alpha_z"),
+            &[n],
+            b.iter().map(|x| x.alpha_z),
+        )?;
+        write_npy(&shard_path(d, i, "scale"), &[n], b.iter().map(|x| x.scale))?;
+        write_npy(
+            &shard_path(d, i, "params"),
+            &[n, PARAMS as u64],
+            b.iter()
+                .flat_map(|x| x.params.unwrap_or([f32::NAN; PARAMS])),
+        )?;
+        write_npy(
+            &shard_path(d, i, "has_params"),
+            &[n],
+            b.iter().map(|x| u8::from(x.params.is_some())),
+        )?;
+        self.shards += 1;
+        self.samples += b.len();
+        self.buffer.clear();
+        Ok(())
+    }
+
+    fn write_readme(&self, summary: Option<ShardSummary>) -> Result<()> {
+        let path = self.dir.join("README.txt");
+        let mut text = String::from(README);
+        text.push_str(&format!("\nshard size: {}\n", self.shard_size));
+        match summary {
+            Some(s) => text.push_str(&format!(
+                "shards: {} (shard_00000 .. shard_{:05})\nsamples: {}\n",
+                s.shards,
+                s.shards.saturating_sub(1),
+                s.samples
+            )),
+            None => text.push_str("status: being written (no final counts yet)\n"),
+        }
+        std::fs::write(&path, text).map_err(|source| ShardError::Io { path, source })
+    }
+}
+
+const README: &str = "\
+kinehand training shards
+
+A shard is the group of files shard_NNNNN_<array>.npy (NNNNN from 00000). All arrays of a
+shard share the first dimension N (its sample count; every shard but the last holds exactly
+the shard size). C order, little-endian; numpy.load reads them.
+
+array        dtype  shape          meaning
+images       <f4    (N, 176, 176)  pre-processed depth crop, rows = cube y (down), columns =
+                                   cube x (right), values in [-1, 1], background +1
+joints_cube  <f4    (N, 21, 3)     21 joints (HANDS 2017 order) in the cube frame
+                                   R_CAM (p - COM), mm
+com          <f4    (N, 3)         hand centre (COM), camera frame (x right, y down, z
+                                   forward), mm
+r_cam        <f4    (N, 3, 3)      R_CAM, row-major: cube = r_cam @ (p - com)
+subject      <i4    (N,)           subject (hand) id
+t            <f4    (N, 3)         ground truth MMCP - COM in the cube frame, mm
+alpha_z      <f4    (N,)           ground truth angle of MTIP - MMCP in the image plane,
+                                   from +x, rad
+scale        <f4    (N,)           ground truth hand scale s
+params       <f4    (N, 61)        hand parameters (kinehand SPEC section 3 order); NaN row
+                                   where unknown
+has_params   |u1    (N,)           1 where the params row is known, else 0
+";
+
+fn write_npy<T: npyz::AutoSerialize>(
+    path: &Path,
+    shape: &[u64],
+    data: impl IntoIterator<Item = T>,
+) -> Result<()> {
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = PathBuf::from(partial);
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| ShardError::Io { path: p, source }
+    };
+    let file = File::create(&partial).map_err(io(&partial))?;
+    let mut w = {
+        use npyz::WriterBuilder;
+        npyz::WriteOptions::new()
+            .default_dtype()
+            .shape(shape)
+            .writer(BufWriter::new(file))
+            .begin_nd()
+            .map_err(io(&partial))?
+    };
+    w.extend(data).map_err(io(&partial))?;
+    w.finish().map_err(io(&partial))?;
+    std::fs::rename(&partial, path).map_err(io(path))
+}
+
+fn read_npy<T: npyz::AutoSerialize + npyz::Deserialize>(
+    path: &Path,
+    rows: Option<u64>,
+    tail: &[u64],
+) -> Result<(u64, Vec<T>)> {
+    let io = |source| ShardError::Io {
+        path: path.to_path_buf(),
+        source,
+    };
+    let file = File::open(path).map_err(io)?;
+    let npy = npyz::NpyFile::new(BufReader::new(file)).map_err(io)?;
+    let expected_dtype = T::default_dtype();
+    if npy.dtype() != expected_dtype {
+        return Err(ShardError::Dtype {
+            path: path.to_path_buf(),
+            expected: expected_dtype.descr(),
+            found: npy.dtype().descr(),
+        });
+    }
+    let shape = npy.shape().to_vec();
+    let n = shape.first().copied().unwrap_or(0);
+    let mut expected: Vec<u64> = vec![rows.unwrap_or(n)];
+    expected.extend_from_slice(tail);
+    if shape != expected || npy.order() != npyz::Order::C {
+        return Err(ShardError::Shape {
+            path: path.to_path_buf(),
+            expected,
+            found: shape,
+        });
+    }
+    Ok((n, npy.into_vec().map_err(io)?))
+}
+
+fn arrays<const N: usize>(v: &[f32]) -> impl Iterator<Item = [f32; N]> + '_ {
+    v.chunks_exact(N)
+        .map(|c| c.try_into().expect("chunks of N"))
+}
+
+/// Reads shard `index` of `dir` back, checking every array's dtype and shape.
+pub fn read_shard(dir: &Path, index: usize) -> Result<Vec<ShardSample>> {
+    let p = |a: &str| shard_path(dir, index, a);
+    let s = IMAGE_SIZE as u64;
+    let (n, images) = read_npy::<f32>(&p("images"), None, &[s, s])?;
+    let rows = Some(n);
+    let (_, joints) = read_npy::<f32>(&p("joints_cube"), rows, &[JOINTS as u64, 3])?;
+    let (_, com) = read_npy::<f32>(&p("com"), rows, &[3])?;
+    let (_, r_cam) = read_npy::<f32>(&p("r_cam"), rows, &[3, 3])?;
+    let (_, subject) = read_npy::<i32>(&p("subject"), rows, &[])?;
+    let (_, t) = read_npy::<f32>(&p("t"), rows, &[3])?;
+    let (_, alpha_z) = read_npy::<f32>(&p("alpha_z"), rows, &[])?;
+    let (_, scale) = read_npy::<f32>(&p("scale"), rows, &[])?;
+    let (_, params) = read_npy::<f32>(&p("params"), rows, &[PARAMS as u64])?;
+    let (_, has) = read_npy::<u8>(&p("has_params"), rows, &[])?;
+    if let Some((row, &value)) = has.iter().enumerate().find(|(_, &v)| v > 1) {
+        return Err(ShardError::BadFlag {
+            path: p("has_params"),
+            row,
+            value,
+        });
+    }
+    let px = IMAGE_SIZE * IMAGE_SIZE;
+    let mut joints = arrays::<3>(&joints);
+    let mut r_cam = arrays::<3>(&r_cam);
+    let out = images
+        .chunks_exact(px)
+        .zip(arrays::<3>(&com))
+        .zip(arrays::<3>(&t))
+        .zip(arrays::<PARAMS>(&params))
+        .enumerate()
+        .map(|(k, (((image, com), t), params))| ShardSample {
+            image: image.to_vec(),
+            joints_cube: std::array::from_fn(|_| joints.next().expect("checked shape")),
+            com,
+            r_cam: std::array::from_fn(|_| r_cam.next().expect("checked shape")),
+            subject: subject[k],
+            t,
+            alpha_z: alpha_z[k],
+            scale: scale[k],
+            params: (has[k] == 1).then_some(params),
+        })
+        .collect();
+    Ok(out)
+}
+
+/// The indices of the shards in `dir` (those with an `images` array), ascending.
+pub fn shard_indices(dir: &Path) -> Result<Vec<usize>> {
+    let io = |source| ShardError::Io {
+        path: dir.to_path_buf(),
+        source,
+    };
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(io)? {
+        let name = entry.map_err(io)?.file_name();
+        let name = name.to_string_lossy();
+        if let Some(num) = name
+            .strip_prefix("shard_")
+            .and_then(|r| r.strip_suffix("_images.npy"))
+        {
+            if let (5, Ok(i)) = (num.len(), num.parse::<usize>()) {
+                out.push(i);
+            }
+        }
+    }
+    out.sort_unstable();
+    Ok(out)
+}
