@@ -72,6 +72,7 @@ impl Default for LocalizeConfig {
 pub struct Localizer {
     pub config: LocalizeConfig,
     depths: Vec<f64>,
+    histogram: Vec<u32>,
     mask: Vec<u8>,
     stack: Vec<u32>,
     points: Vec<Vector3<f64>>,
@@ -198,25 +199,44 @@ impl Localizer {
     pub fn automatic(&mut self, frame: &DepthFrame) -> Result<Vector3<f64>> {
         let (w, h) = (frame.width(), frame.height());
         let unit = frame.depth_unit_mm;
-        // The nearest depth with support: the smallest d with `min_support_px` pixels in
-        // [d, d + 10 mm].
-        self.depths.clear();
-        self.depths.extend(
-            frame
-                .pixels
-                .iter()
-                .filter(|&&p| p != 0)
-                .map(|&p| f64::from(p) * unit),
-        );
-        if self.depths.is_empty() {
+        // The nearest depth with support: the smallest raw value d with `min_support_px`
+        // pixels in [d, d + 10 mm], from a histogram of the raw values (no sort).
+        self.histogram.clear();
+        self.histogram.resize(1 << 16, 0);
+        let mut valid = 0usize;
+        for &p in &frame.pixels {
+            if p != 0 {
+                self.histogram[p as usize] += 1;
+                valid += 1;
+            }
+        }
+        if valid == 0 {
             return Err(LocalizeError::EmptyFrame);
         }
-        self.depths.sort_unstable_by(f64::total_cmp);
-        let need = self.config.min_support_px.min(self.depths.len()) - 1;
-        let near = (0..self.depths.len() - need)
-            .find(|&i| self.depths[i + need] - self.depths[i] <= 10.0)
-            .map(|i| self.depths[i])
-            .unwrap_or(self.depths[0]);
+        let need = self.config.min_support_px.min(valid) as u32;
+        let window = ((10.0 / unit).round() as usize).max(1);
+        let first = self
+            .histogram
+            .iter()
+            .position(|&c| c > 0)
+            .expect("valid > 0");
+        let mut in_window: u32 = self.histogram[first..(first + window).min(1 << 16)]
+            .iter()
+            .sum();
+        let mut d = first;
+        while in_window < need && d + window < (1 << 16) {
+            in_window = in_window - self.histogram[d] + self.histogram[d + window];
+            d += 1;
+        }
+        let near_raw = if in_window < need {
+            first
+        } else {
+            // The window's nearest measured value.
+            (d..d + window)
+                .find(|&i| self.histogram[i] > 0)
+                .unwrap_or(d)
+        };
+        let near = near_raw as f64 * unit;
         let far = near + self.config.band_mm;
 
         // Region: 4-connected pixels inside the band, grown from the pixels at the nearest

@@ -130,6 +130,7 @@ pub struct Crop {
 pub struct Preprocessor {
     pub cube: CubeConfig,
     zbuf: Vec<f32>,
+    counts: Vec<u8>,
 }
 
 impl Preprocessor {
@@ -137,6 +138,7 @@ impl Preprocessor {
         Preprocessor {
             cube,
             zbuf: Vec::new(),
+            counts: Vec::new(),
         }
     }
 
@@ -252,41 +254,53 @@ impl Preprocessor {
         out.image.clear();
         out.image.resize(n * n, 1.0);
         let scale = 1.0 / half as f32;
-        median3x3(&self.zbuf, n, &mut out.image, scale);
+        median3x3(&self.zbuf, n, &mut out.image, scale, &mut self.counts);
         Ok(())
     }
 }
 
 /// 3×3 median of the z-buffer (empty cells count as background), normalized by `scale`;
-/// background and empty cells become +1.
-fn median3x3(zbuf: &[f32], n: usize, out: &mut [f32], scale: f32) {
-    let at = |x: i64, y: i64| -> f32 {
-        if x < 0 || y < 0 || x >= n as i64 || y >= n as i64 {
-            f32::INFINITY
-        } else {
-            zbuf[y as usize * n + x as usize]
+/// background and empty cells become +1. `counts` is scratch.
+fn median3x3(zbuf: &[f32], n: usize, out: &mut [f32], scale: f32, counts: &mut Vec<u8>) {
+    // Measured cells per 3×3 window, by two box passes: a window with fewer than five has an
+    // empty median (background), which is most of the crop, so it needs no sort.
+    counts.clear();
+    counts.resize(2 * n * n, 0);
+    let (rows, cols) = counts.split_at_mut(n * n);
+    for j in 0..n {
+        let z = &zbuf[j * n..(j + 1) * n];
+        let r = &mut rows[j * n..(j + 1) * n];
+        for (i, c) in r.iter_mut().enumerate() {
+            let lo = i.saturating_sub(1);
+            let hi = (i + 1).min(n - 1);
+            *c = z[lo..=hi].iter().map(|v| u8::from(v.is_finite())).sum();
         }
-    };
-    for j in 0..n as i64 {
-        for i in 0..n as i64 {
-            let mut win = [0f32; 9];
-            let mut filled = 0;
+    }
+    for j in 0..n {
+        let lo = j.saturating_sub(1);
+        let hi = (j + 1).min(n - 1);
+        for i in 0..n {
+            cols[j * n + i] = (lo..=hi).map(|jj| rows[jj * n + i]).sum();
+        }
+    }
+    for j in 0..n {
+        for i in 0..n {
+            let o = &mut out[j * n + i];
+            if cols[j * n + i] < 5 {
+                *o = 1.0;
+                continue;
+            }
+            let mut win = [f32::INFINITY; 9];
             let mut k = 0;
-            for dj in -1..=1 {
-                for di in -1..=1 {
-                    let v = at(i + di, j + dj);
-                    filled += usize::from(v.is_finite());
-                    win[k] = v;
+            for jj in j as i64 - 1..=j as i64 + 1 {
+                for ii in i as i64 - 1..=i as i64 + 1 {
+                    if jj >= 0 && ii >= 0 && (jj as usize) < n && (ii as usize) < n {
+                        win[k] = zbuf[jj as usize * n + ii as usize];
+                    }
                     k += 1;
                 }
             }
-            // Fewer than five measured cells: the median is empty, i.e. background. Most of
-            // the crop is, so this skips the sort there.
-            out[j as usize * n + i as usize] = if filled < 5 {
-                1.0
-            } else {
-                (median9(&mut win) * scale).clamp(-1.0, 1.0)
-            };
+            *o = (median9(&mut win) * scale).clamp(-1.0, 1.0);
         }
     }
 }
@@ -342,6 +356,46 @@ mod tests {
             let mut sorted = v;
             sorted.sort_by(f32::total_cmp);
             assert_eq!(median9(&mut v), sorted[4]);
+        }
+    }
+
+    #[test]
+    fn the_median_filter_equals_a_naive_one() {
+        let n = 23;
+        let mut state = 7u32;
+        let zbuf: Vec<f32> = (0..n * n)
+            .map(|_| {
+                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                if state >> 30 == 0 {
+                    f32::INFINITY
+                } else {
+                    ((state >> 8) % 1000) as f32 - 500.0
+                }
+            })
+            .collect();
+        let mut out = vec![0.0; n * n];
+        median3x3(&zbuf, n, &mut out, 1.0 / 500.0, &mut Vec::new());
+        for j in 0..n {
+            for i in 0..n {
+                let mut w: Vec<f32> = Vec::new();
+                for jj in j as i64 - 1..=j as i64 + 1 {
+                    for ii in i as i64 - 1..=i as i64 + 1 {
+                        let inside = jj >= 0 && ii >= 0 && (jj as usize) < n && (ii as usize) < n;
+                        w.push(if inside {
+                            zbuf[jj as usize * n + ii as usize]
+                        } else {
+                            f32::INFINITY
+                        });
+                    }
+                }
+                w.sort_by(f32::total_cmp);
+                let expected = if w[4].is_finite() {
+                    (w[4] * (1.0 / 500.0)).clamp(-1.0, 1.0)
+                } else {
+                    1.0
+                };
+                assert_eq!(out[j * n + i], expected, "cell {i},{j}");
+            }
         }
     }
 
