@@ -25,6 +25,9 @@ enum Command {
     Golden(commands::golden::GoldenArgs),
     /// A PNG of a frame or its pre-processed crop with the labels drawn on it.
     View(commands::view::ViewArgs),
+    /// Training sets: synthetic subjects as pre-processed `.npy` shards.
+    #[command(subcommand)]
+    Data(commands::data::DataCommand),
 }
 
 fn main() -> anyhow::Result<()> {
@@ -33,5 +36,6 @@ fn main() -> anyhow::Result<()> {
         Command::Demo(a) => commands::demo::run(a),
         Command::Golden(a) => commands::golden::run(a),
         Command::View(a) => commands::view::run(a),
+        Command::Data(c) => commands::data::run(c),
     }
 }

@@ -207,3 +207,60 @@ fn view_writes_pictures_of_the_raw_nyu_frame_and_its_crop() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("depth_1_0000006.png"), "{err}");
 }
+
+#[test]
+fn data_synth_writes_shards_deterministically() {
+    let dir = tempfile::tempdir().unwrap();
+    let run = |name: &str, frame_seed: &str| {
+        let out = dir.path().join(name);
+        let o = kinehand(&[
+            "data",
+            "synth",
+            "--seed",
+            "3",
+            "--subjects",
+            "2",
+            "--frames-per-subject",
+            "6",
+            "--frame-seed",
+            frame_seed,
+            "--shard-size",
+            "5",
+            "--out",
+            out.to_str().unwrap(),
+        ]);
+        assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+        let line = last_line(&o);
+        assert!(
+            line.starts_with("12 frames in ") && line.ends_with(" frames/s)"),
+            "{line}"
+        );
+        out
+    };
+    let a = run("a", "0");
+    let b = run("b", "0");
+    let c = run("c", "1");
+    let read = |d: &PathBuf, f: &str| std::fs::read(d.join(f)).unwrap();
+    // 12 frames in shards of 5: three shards.
+    for s in 0..3 {
+        let f = format!("shard_{s:05}_images.npy");
+        assert_eq!(read(&a, &f), read(&b, &f), "same seeds, same frames");
+    }
+    assert_ne!(
+        read(&a, "shard_00000_images.npy"),
+        read(&c, "shard_00000_images.npy")
+    );
+    // Subjects are fixed by the seed: the same shape (Λ[6..36]) whatever the frame seed.
+    let sa = kinehand_data::shards::read_shard(&a, 0).unwrap();
+    let sc = kinehand_data::shards::read_shard(&c, 0).unwrap();
+    assert_eq!(sa[0].subject, 0);
+    assert_eq!(sc[0].subject, 0);
+    let (pa, pc) = (sa[0].params.unwrap(), sc[0].params.unwrap());
+    assert_eq!(pa[6..36], pc[6..36]);
+    assert_ne!(pa[36..61], pc[36..61]);
+    // The manifest says what was made.
+    let manifest: serde_json::Value =
+        serde_json::from_str(&String::from_utf8(read(&a, "synth.json")).unwrap()).unwrap();
+    assert_eq!(manifest["frames"], 12);
+    assert_eq!(manifest["shards"], 3);
+}

@@ -197,11 +197,13 @@ impl Preprocessor {
         let unit = frame.depth_unit_mm;
         let mut any = false;
         for v in v0..=v1 {
-            let row = &frame.pixels[v * w..(v + 1) * w];
-            for (u, &raw) in row.iter().enumerate().take(u1 + 1).skip(u0) {
-                if raw < raw_lo || raw > raw_hi {
+            let row = &frame.pixels[v * w + u0..=v * w + u1];
+            for (du, &raw) in row.iter().enumerate() {
+                // One unsigned compare for the depth band (0, no measurement, falls below it).
+                if raw.wrapping_sub(raw_lo) > raw_hi - raw_lo {
                     continue;
                 }
+                let u = u0 + du;
                 let d = f64::from(raw) * unit;
                 let p = Vector3::new(
                     (u as f64 - k.cx) * d / k.fx,

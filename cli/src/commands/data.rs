@@ -1,0 +1,220 @@
+//! `kinehand data`: training sets as `.npy` shards.
+//!
+//! `synth` renders synthetic subjects (subject k of seed S is the same hand in every call;
+//! the frame seed varies poses, views and noise) and runs every frame through the same
+//! localization and pre-processing the service uses.
+
+use anyhow::{bail, Context, Result};
+use clap::{Args, Subcommand, ValueEnum};
+use indicatif::{ProgressBar, ProgressStyle};
+use kinehand_data::localize::{LocalizeConfig, Localizer};
+use kinehand_data::preprocess::{Crop, CubeConfig, CubeFrame, Preprocessor};
+use kinehand_data::shards::{ShardSample, ShardWriter};
+use kinehand_data::Intrinsics;
+use kinehand_hand::shape::ground_truth_transforms;
+use kinehand_synth::{subject_shape, SynthConfig, SynthFrame, Synthesizer};
+use nalgebra::Vector3;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Subcommand)]
+pub enum DataCommand {
+    /// Render synthetic subjects into pre-processed shards.
+    Synth(SynthArgs),
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+pub enum Camera {
+    Nyu,
+    Hands17,
+    Icvl,
+    Msra,
+}
+
+impl Camera {
+    fn intrinsics(self) -> Intrinsics {
+        match self {
+            Camera::Nyu => Intrinsics::NYU,
+            Camera::Hands17 => Intrinsics::HANDS17,
+            Camera::Icvl => Intrinsics::ICVL,
+            Camera::Msra => Intrinsics::MSRA,
+        }
+    }
+}
+
+#[derive(Args)]
+pub struct SynthArgs {
+    /// Subject seed: subject k of seed S is always the same hand.
+    #[arg(long)]
+    seed: u64,
+    #[arg(long)]
+    subjects: u32,
+    #[arg(long)]
+    frames_per_subject: u64,
+    /// Frame seed: poses, views and noise (another value gives other frames of the same
+    /// subjects).
+    #[arg(long, default_value_t = 0)]
+    frame_seed: u64,
+    /// The sensor to simulate.
+    #[arg(long, value_enum, default_value = "hands17")]
+    camera: Camera,
+    /// Add a wall and a body behind the hand.
+    #[arg(long)]
+    background: bool,
+    #[arg(long, default_value_t = 1024)]
+    shard_size: usize,
+    #[arg(long)]
+    out: PathBuf,
+}
+
+/// What `synth` writes beside the shards (`synth.json`).
+#[derive(Serialize)]
+struct SynthManifest {
+    seed: u64,
+    subjects: u32,
+    frames_per_subject: u64,
+    frame_seed: u64,
+    camera: Intrinsics,
+    background: bool,
+    cube_edge_mm: f64,
+    /// Hand scale s is the total bone length over this (the mean over this export's
+    /// subjects), mm.
+    scale_reference_mm: f64,
+    frames: usize,
+    shards: usize,
+}
+
+pub fn run(command: DataCommand) -> Result<()> {
+    match command {
+        DataCommand::Synth(a) => synth(a),
+    }
+}
+
+fn synth(args: SynthArgs) -> Result<()> {
+    if args.subjects == 0 || args.frames_per_subject == 0 {
+        bail!("--subjects and --frames-per-subject must be at least 1");
+    }
+    let intrinsics = args.camera.intrinsics();
+    let mut config = SynthConfig::new(args.seed, intrinsics);
+    if args.background {
+        config = config.with_background();
+    }
+    let reference = (0..args.subjects)
+        .map(|k| subject_shape(args.seed, k).total_bone_length())
+        .sum::<f64>()
+        / f64::from(args.subjects);
+    let total = u64::from(args.subjects) * args.frames_per_subject;
+    let mut writer = ShardWriter::create(&args.out, args.shard_size)
+        .with_context(|| format!("cannot write shards into {}", args.out.display()))?;
+    let bar = ProgressBar::new(total);
+    bar.set_style(
+        ProgressStyle::with_template("{bar:40} {pos}/{len} frames, {per_sec}, eta {eta}")
+            .expect("a fixed template"),
+    );
+    let start = Instant::now();
+    let cube = CubeConfig::default();
+    // Frames in chunks of a shard: rendered in parallel, written in order.
+    let mut next = 0u64;
+    while next < total {
+        let end = (next + args.shard_size as u64).min(total);
+        let samples = (next..end)
+            .into_par_iter()
+            .map_init(
+                || Worker::new(&config, intrinsics, cube),
+                |w, i| {
+                    let w = w.as_mut().map_err(|e| anyhow::anyhow!("{e}"))?;
+                    let subject = (i / args.frames_per_subject) as u32;
+                    let index = i % args.frames_per_subject;
+                    w.sample(subject, args.frame_seed, index, reference)
+                },
+            )
+            .collect::<Result<Vec<_>>>()?;
+        for s in samples {
+            writer.push(s)?;
+        }
+        bar.inc(end - next);
+        next = end;
+    }
+    bar.finish_and_clear();
+    let summary = writer.finish()?;
+    let seconds = start.elapsed().as_secs_f64();
+    let manifest = SynthManifest {
+        seed: args.seed,
+        subjects: args.subjects,
+        frames_per_subject: args.frames_per_subject,
+        frame_seed: args.frame_seed,
+        camera: intrinsics,
+        background: args.background,
+        cube_edge_mm: cube.edge_mm,
+        scale_reference_mm: reference,
+        frames: summary.samples,
+        shards: summary.shards,
+    };
+    std::fs::write(
+        args.out.join("synth.json"),
+        serde_json::to_string_pretty(&manifest)? + "\n",
+    )?;
+    println!(
+        "{} frames in {:.1} s ({:.0} frames/s)",
+        summary.samples,
+        seconds,
+        summary.samples as f64 / seconds
+    );
+    Ok(())
+}
+
+/// One thread's synthesizer, localizer and pre-processor.
+struct Worker {
+    synth: Synthesizer,
+    frame: SynthFrame,
+    localizer: Localizer,
+    pre: Preprocessor,
+    crop: Crop,
+}
+
+impl Worker {
+    fn new(config: &SynthConfig, intrinsics: Intrinsics, cube: CubeConfig) -> Result<Worker> {
+        Ok(Worker {
+            synth: Synthesizer::new(config.clone())?,
+            frame: SynthFrame::empty(intrinsics),
+            localizer: Localizer::new(LocalizeConfig::default()),
+            pre: Preprocessor::new(cube),
+            crop: Crop {
+                geometry: CubeFrame::new(Vector3::new(0.0, 0.0, 500.0), cube)?,
+                image: Vec::new(),
+            },
+        })
+    }
+
+    fn sample(
+        &mut self,
+        subject: u32,
+        frame_seed: u64,
+        index: u64,
+        reference: f64,
+    ) -> Result<ShardSample> {
+        self.synth
+            .synth_frame_into(subject, frame_seed, index, &mut self.frame)?;
+        let f = &self.frame;
+        // The training-time centre: from the labels, as the paper does.
+        let com = self.localizer.centre_from_joints(&f.frame, &f.joints)?;
+        self.pre.run(&f.frame, &com, &mut self.crop)?;
+        let geo = &self.crop.geometry;
+        let joints_cube = f.joints.map(|j| geo.camera_to_cube(&j));
+        let gt = ground_truth_transforms(&joints_cube, &Vector3::zeros(), reference);
+        let r = geo.r_cam.matrix();
+        Ok(ShardSample {
+            image: self.crop.image.clone(),
+            joints_cube: joints_cube.map(|j| [j.x as f32, j.y as f32, j.z as f32]),
+            com: [com.x as f32, com.y as f32, com.z as f32],
+            r_cam: [0, 1, 2].map(|i| [0, 1, 2].map(|j| r[(i, j)] as f32)),
+            subject: subject as i32,
+            t: [gt.t_mm.x as f32, gt.t_mm.y as f32, gt.t_mm.z as f32],
+            alpha_z: gt.alpha_z_rad as f32,
+            scale: gt.scale as f32,
+            params: Some(f.params.0.map(|v| v as f32)),
+        })
+    }
+}

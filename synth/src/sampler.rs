@@ -1,0 +1,820 @@
+//! Deterministic samplers of subjects (hand shapes), poses (gestures with anatomical
+//! couplings) and viewpoints, from integer seeds.
+//!
+//! # Subjects
+//!
+//! [`subject_shape`]`(seed, subject)` is a pure function: subject k of dataset seed S is the
+//! same hand in every call and every process. The shape is [`HandShape::typical_adult`] scaled
+//! by an overall factor U(0.8, 1.2) (small to large adult hands), every bone length varied by
+//! U(±6 %) and every base-vector coordinate by U(±6 %) of itself plus U(±1.5 mm).
+//!
+//! # Poses
+//!
+//! A [`Gesture`] is drawn by weight, then its angles:
+//!
+//! - Each finger I, M, R, P gets a *curl* c (0 straight, 1 a full fist: MCP 85°, PIP 100°).
+//!   The gesture sets the mean curls; the deviations are an AR(1) chain across the fingers
+//!   (ρ = 0.7), so neighbouring fingers flex together. A split term shared by the fingers
+//!   moves flexion between MCP and PIP (hook vs. flat grips).
+//! - DIP = ⅔·PIP + N(0, 3°) (the tendon coupling of the distal joints).
+//! - Abduction: a spread s spreads the fingers (index +15°, middle +2°, ring −10°,
+//!   pinky −20° at s = 1), reduced by 70 % when a finger is curled; flexed fingers converge
+//!   through the MCP twist (index −10°, ring +6°, pinky +12° at c = 1).
+//! - The thumb follows the gesture: straight and open, laid over the middle phalanges of
+//!   the curled fingers (fist, point, peace), touching the index tip pad to pad (pinch, OK,
+//!   solved per frame for the subject's shape by a few Gauss–Newton steps), raised
+//!   (thumbs-up), or random within a relaxed box.
+//! - Small Gaussian noise on every angle, then every angle is clamped to
+//!   [`JointLimits::default`](kinehand_hand::limits::JointLimits).
+//!
+//! # Views
+//!
+//! A [`ViewKind`]: the palm or the back of the hand toward the camera (tilted by up to
+//! [`SamplerConfig::max_tilt_rad`] about both image axes, any in-plane rotation), or
+//! egocentric (a head-mounted camera behind the hand: back of the hand visible, fingers
+//! pointing up and away by a pitch of 20°–70°, in-plane rotation within ±90° of fingers-up).
+//! The MMCP depth is U(250, 900) mm; the image position is uniform among those that keep
+//! every joint (plus a radius of 15 mm and a pixel margin) inside the image. When no
+//! position fits at that depth, the hand is moved back in steps of 6 %.
+//!
+//! # Frames
+//!
+//! [`FrameSampler::sample`]`(seed, subject, frame_seed, index)`: the shape from
+//! `(seed, subject)`, the gesture, angles, view and wrist from `(seed, frame_seed, index)`.
+//! The same `(frame_seed, index)` with another subject gives the same draws on another hand
+//! (only the placement and a pinch's thumb adapt to the size), which pairs frames across
+//! subjects.
+
+use crate::error::{Result, SynthError};
+use crate::render::{hand_size, validate_intrinsics, ArmPose, HandDimensions};
+use crate::rng::{stream, SynthRng};
+use kinehand_data::Intrinsics;
+use kinehand_hand::fkine::{HandModel, Joints};
+use kinehand_hand::joints::{Finger, Joint};
+use kinehand_hand::limits::JointLimits;
+use kinehand_hand::params::{angle_index, HandParams, HandPose, HandShape, N_ANGLES};
+use nalgebra::{Matrix3, Matrix5, Rotation3, SMatrix, Vector3, Vector5};
+use rand::Rng;
+use rand_distr::{Distribution, StandardNormal};
+use std::f64::consts::PI;
+
+/// Overall scale range of subjects relative to the typical adult hand.
+pub const SUBJECT_SCALE_RANGE: (f64, f64) = (0.8, 1.2);
+/// Relative per-bone (and per base-vector coordinate) variation of subjects.
+pub const SUBJECT_BONE_VARIATION: f64 = 0.06;
+
+/// The hand of subject `subject` in the dataset of seed `seed`; always the same.
+pub fn subject_shape(seed: u64, subject: u32) -> HandShape {
+    let mut rng = SynthRng::from_parts(&[stream::SHAPE, seed, u64::from(subject)]);
+    let typical = HandShape::typical_adult();
+    let scale = rng.random_range(SUBJECT_SCALE_RANGE.0..SUBJECT_SCALE_RANGE.1);
+    let var = SUBJECT_BONE_VARIATION;
+    let mut s = typical;
+    for (i, v) in s.0.iter_mut().enumerate() {
+        let rel = 1.0 + rng.random_range(-var..var);
+        *v = if i < 15 {
+            scale * (typical.0[i] * rel + rng.random_range(-1.5..1.5))
+        } else {
+            scale * typical.0[i] * rel
+        };
+    }
+    s
+}
+
+/// The gestures the pose sampler draws from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum Gesture {
+    /// Flat open hand, fingers spread.
+    Open,
+    /// Closed fist, the thumb over the middle phalanges.
+    Fist,
+    /// Index extended, the others curled.
+    Point,
+    /// Thumb tip on the index tip, the other fingers relaxed.
+    Pinch,
+    /// Thumb and index forming a ring, the other fingers extended and spread.
+    Ok,
+    /// Index and middle extended in a V, ring and pinky curled.
+    Peace,
+    /// Fist with the thumb raised.
+    ThumbsUp,
+    /// Random relaxed flexion of all digits.
+    Relaxed,
+}
+
+impl Gesture {
+    pub const COUNT: usize = 8;
+    pub const ALL: [Gesture; Gesture::COUNT] = [
+        Gesture::Open,
+        Gesture::Fist,
+        Gesture::Point,
+        Gesture::Pinch,
+        Gesture::Ok,
+        Gesture::Peace,
+        Gesture::ThumbsUp,
+        Gesture::Relaxed,
+    ];
+
+    pub fn index(self) -> usize {
+        self as usize
+    }
+
+    pub fn name(self) -> &'static str {
+        [
+            "open",
+            "fist",
+            "point",
+            "pinch",
+            "ok",
+            "peace",
+            "thumbs-up",
+            "relaxed",
+        ][self as usize]
+    }
+}
+
+/// Where the camera sees the hand from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum ViewKind {
+    /// The palm faces the camera.
+    PalmFront,
+    /// The back of the hand faces the camera.
+    BackFront,
+    /// A head-mounted camera behind the hand.
+    Egocentric,
+}
+
+impl ViewKind {
+    pub const ALL: [ViewKind; 3] = [
+        ViewKind::PalmFront,
+        ViewKind::BackFront,
+        ViewKind::Egocentric,
+    ];
+
+    pub fn index(self) -> usize {
+        self as usize
+    }
+}
+
+/// Options of the frame sampler.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SamplerConfig {
+    /// The camera the hand must stay inside of.
+    pub intrinsics: Intrinsics,
+    /// Range of the MMCP depth, mm (uniform).
+    pub distance_mm: (f64, f64),
+    /// Relative weights of the gestures, in [`Gesture::ALL`] order.
+    pub gesture_weights: [f64; Gesture::COUNT],
+    /// Relative weights of the views, in [`ViewKind::ALL`] order.
+    pub view_weights: [f64; 3],
+    /// Largest out-of-plane tilt of the front views about each image axis.
+    pub max_tilt_rad: f64,
+    /// Range of the egocentric pitch (fingers away from the camera).
+    pub egocentric_pitch_rad: (f64, f64),
+    /// Standard deviation of the noise added to every angle.
+    pub angle_noise_rad: f64,
+    /// Margin between the outermost joint (plus 15 mm) and the image border, pixels.
+    pub margin_px: f64,
+    /// Range of the wrist flexion of the rendered forearm.
+    pub wrist_flexion_rad: (f64, f64),
+    /// Range of the wrist deviation of the rendered forearm.
+    pub wrist_deviation_rad: (f64, f64),
+}
+
+impl SamplerConfig {
+    /// The defaults for a camera.
+    pub fn new(intrinsics: Intrinsics) -> Self {
+        SamplerConfig {
+            intrinsics,
+            distance_mm: (250.0, 900.0),
+            gesture_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 2.0],
+            view_weights: [0.4, 0.4, 0.2],
+            max_tilt_rad: 35f64.to_radians(),
+            egocentric_pitch_rad: (20f64.to_radians(), 70f64.to_radians()),
+            angle_noise_rad: 3f64.to_radians(),
+            margin_px: 4.0,
+            wrist_flexion_rad: (-30f64.to_radians(), 40f64.to_radians()),
+            wrist_deviation_rad: (-15f64.to_radians(), 15f64.to_radians()),
+        }
+    }
+
+    pub fn validate(&self) -> Result<()> {
+        validate_intrinsics(&self.intrinsics)?;
+        let bad = |name, reason| Err(SynthError::InvalidOption { name, reason });
+        let range = |r: (f64, f64)| r.0.is_finite() && r.1.is_finite() && r.0 <= r.1;
+        if !range(self.distance_mm) || self.distance_mm.0 <= 50.0 {
+            return bad("distance_mm", "must be 50 < min <= max");
+        }
+        let weights_ok =
+            |w: &[f64]| w.iter().all(|v| v.is_finite() && *v >= 0.0) && w.iter().sum::<f64>() > 0.0;
+        if !weights_ok(&self.gesture_weights) {
+            return bad("gesture_weights", "must be >= 0 with a positive sum");
+        }
+        if !weights_ok(&self.view_weights) {
+            return bad("view_weights", "must be >= 0 with a positive sum");
+        }
+        if !(self.max_tilt_rad.is_finite() && (0.0..=PI / 2.0).contains(&self.max_tilt_rad)) {
+            return bad("max_tilt_rad", "must be in [0, π/2]");
+        }
+        for (name, r) in [
+            ("egocentric_pitch_rad", self.egocentric_pitch_rad),
+            ("wrist_flexion_rad", self.wrist_flexion_rad),
+            ("wrist_deviation_rad", self.wrist_deviation_rad),
+        ] {
+            if !range(r) {
+                return bad(name, "must be a finite range min <= max");
+            }
+        }
+        if !(self.angle_noise_rad.is_finite() && self.angle_noise_rad >= 0.0) {
+            return bad("angle_noise_rad", "must be finite and >= 0");
+        }
+        if !(self.margin_px.is_finite() && self.margin_px >= 0.0) {
+            return bad("margin_px", "must be finite and >= 0");
+        }
+        Ok(())
+    }
+}
+
+/// One sampled hand: Λ and how it was drawn.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct SampledHand {
+    pub params: HandParams,
+    pub gesture: Gesture,
+    pub view: ViewKind,
+    /// Wrist angles of the rendered forearm (not part of Λ).
+    pub arm: ArmPose,
+}
+
+/// What the thumb does in a gesture.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum ThumbSpec {
+    /// Fixed angles (degrees).
+    Fixed([f64; 5]),
+    /// Over the middle phalanx of a curled finger.
+    Over(Finger),
+    /// Tip to tip with a finger.
+    Contact(Finger),
+    /// Raised, straight.
+    Up,
+    /// Uniform in the relaxed box.
+    Random,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+struct GestureSpec {
+    curl: [f64; 4],
+    curl_sd: f64,
+    spread: (f64, f64),
+    abduction_extra_deg: [f64; 4],
+    thumb: ThumbSpec,
+}
+
+const RELAXED_THUMB_BOX_DEG: [(f64, f64); 5] = [
+    (-25.0, 15.0),
+    (-10.0, 35.0),
+    (-10.0, 10.0),
+    (0.0, 35.0),
+    (0.0, 45.0),
+];
+
+fn gesture_spec(g: Gesture) -> GestureSpec {
+    let base = GestureSpec {
+        curl: [0.0; 4],
+        curl_sd: 0.06,
+        spread: (0.0, 0.2),
+        abduction_extra_deg: [0.0; 4],
+        thumb: ThumbSpec::Fixed([-5.0, 5.0, 0.0, 5.0, 10.0]),
+    };
+    match g {
+        Gesture::Open => GestureSpec {
+            curl: [0.02; 4],
+            curl_sd: 0.05,
+            spread: (0.3, 1.0),
+            ..base
+        },
+        Gesture::Fist => GestureSpec {
+            curl: [1.0; 4],
+            thumb: ThumbSpec::Over(Finger::Middle),
+            ..base
+        },
+        Gesture::Point => GestureSpec {
+            curl: [0.0, 1.0, 1.0, 1.0],
+            spread: (0.0, 0.3),
+            thumb: ThumbSpec::Over(Finger::Middle),
+            ..base
+        },
+        Gesture::Pinch => GestureSpec {
+            curl: [0.45, 0.35, 0.38, 0.42],
+            curl_sd: 0.08,
+            spread: (0.1, 0.5),
+            thumb: ThumbSpec::Contact(Finger::Index),
+            ..base
+        },
+        Gesture::Ok => GestureSpec {
+            curl: [0.6, 0.05, 0.1, 0.15],
+            spread: (0.4, 1.0),
+            thumb: ThumbSpec::Contact(Finger::Index),
+            ..base
+        },
+        Gesture::Peace => GestureSpec {
+            curl: [0.0, 0.0, 1.0, 1.0],
+            spread: (0.8, 1.0),
+            abduction_extra_deg: [5.0, -12.0, 0.0, 0.0],
+            thumb: ThumbSpec::Over(Finger::Ring),
+            ..base
+        },
+        Gesture::ThumbsUp => GestureSpec {
+            curl: [1.0; 4],
+            thumb: ThumbSpec::Up,
+            ..base
+        },
+        Gesture::Relaxed => GestureSpec {
+            curl: [0.3, 0.36, 0.42, 0.48],
+            curl_sd: 0.15,
+            spread: (0.0, 0.8),
+            thumb: ThumbSpec::Random,
+            ..base
+        },
+    }
+}
+
+const FINGERS: [Finger; 4] = [Finger::Index, Finger::Middle, Finger::Ring, Finger::Pinky];
+const MCP_FULL_DEG: f64 = 85.0;
+const PIP_FULL_DEG: f64 = 100.0;
+const SPLAY_DEG: [f64; 4] = [15.0, 2.0, -10.0, -20.0];
+const CONVERGE_TWIST_DEG: [f64; 4] = [-10.0, -2.0, 6.0, 12.0];
+const NEIGHBOUR_CORRELATION: f64 = 0.7;
+/// Pad-to-pad gap of a pinch as a share of the two distal radii.
+const CONTACT_SHARE: f64 = 0.9;
+
+fn normal<R: Rng + ?Sized>(rng: &mut R) -> f64 {
+    StandardNormal.sample(rng)
+}
+
+fn uniform<R: Rng + ?Sized>(rng: &mut R, r: (f64, f64)) -> f64 {
+    if r.1 > r.0 {
+        rng.random_range(r.0..r.1)
+    } else {
+        r.0
+    }
+}
+
+fn weighted_choice<R: Rng + ?Sized>(rng: &mut R, weights: &[f64]) -> usize {
+    let total: f64 = weights.iter().sum();
+    let mut x = rng.random_range(0.0..total);
+    for (i, w) in weights.iter().enumerate() {
+        if x < *w {
+            return i;
+        }
+        x -= w;
+    }
+    weights.iter().rposition(|w| *w > 0.0).unwrap_or(0)
+}
+
+/// Draws for [`finger_angles`]: random, or the mean pose (normals 0, ranges' midpoints).
+fn draw_normal<R: Rng + ?Sized>(rng: &mut Option<&mut R>) -> f64 {
+    match rng {
+        Some(r) => normal(*r),
+        None => 0.0,
+    }
+}
+
+fn draw_uniform<R: Rng + ?Sized>(rng: &mut Option<&mut R>, range: (f64, f64)) -> f64 {
+    match rng {
+        Some(r) => uniform(*r, range),
+        None => 0.5 * (range.0 + range.1),
+    }
+}
+
+/// The four fingers' angles of a gesture: curls, coupling, spread (radians, into `angles`);
+/// `rng = None` gives the gesture's mean pose.
+fn finger_angles<R: Rng + ?Sized>(
+    spec: &GestureSpec,
+    mut rng: Option<&mut R>,
+    angles: &mut [f64; N_ANGLES],
+) {
+    let rho = NEIGHBOUR_CORRELATION;
+    let mut e = 0.0;
+    let spread = draw_uniform(&mut rng, spec.spread);
+    let relaxed_shift = if spec.thumb == ThumbSpec::Random {
+        draw_uniform(&mut rng, (-0.3, 0.3))
+    } else {
+        0.0
+    };
+    let split_common = 0.12 * draw_normal(&mut rng);
+    for (i, f) in FINGERS.iter().enumerate() {
+        let n = draw_normal(&mut rng);
+        e = if i == 0 {
+            n
+        } else {
+            rho * e + (1.0 - rho * rho).sqrt() * n
+        };
+        let curl = spec.curl[i] + relaxed_shift + spec.curl_sd * e;
+        let split = split_common + 0.05 * draw_normal(&mut rng);
+        let mcp = curl * MCP_FULL_DEG * (1.0 + split);
+        let pip = curl * PIP_FULL_DEG * (1.0 - split);
+        let dip = 2.0 / 3.0 * pip + 3.0 * draw_normal(&mut rng);
+        let c = curl.clamp(0.0, 1.0);
+        let abd = SPLAY_DEG[i] * spread * (1.0 - 0.7 * c)
+            + spec.abduction_extra_deg[i]
+            + 2.0 * draw_normal(&mut rng);
+        let twist = CONVERGE_TWIST_DEG[i] * c + 2.0 * draw_normal(&mut rng);
+        for (n, v) in [abd, twist, mcp, pip, dip].iter().enumerate() {
+            angles[JointLimits::slot(*f, n)] = v.to_radians();
+        }
+    }
+}
+
+fn clamp_angles(limits: &JointLimits, angles: &mut [f64]) {
+    for (i, a) in angles.iter_mut().enumerate() {
+        *a = limits.clamp(i, *a);
+    }
+}
+
+/// Gauss–Newton on the thumb's five angles: TTIP toward `target(joints)`, with a prior pull
+/// toward `prior` (rad) of `w_prior` mm²/rad²; angles stay inside the limits.
+fn fit_thumb<F: Fn(&Joints) -> Vector3<f64>>(
+    model: &HandModel,
+    limits: &JointLimits,
+    params: &mut HandParams,
+    target: F,
+    prior: &[f64; 5],
+    w_prior: f64,
+    iterations: usize,
+) {
+    const H: f64 = 1e-5;
+    let tip = Joint::TTIP.index();
+    let idx: [usize; 5] = std::array::from_fn(|k| angle_index(Finger::Thumb, k));
+    for _ in 0..iterations {
+        let j0 = model.fkine(params);
+        let r = j0[tip] - target(&j0);
+        let mut jac = SMatrix::<f64, 3, 5>::zeros();
+        for (k, &i) in idx.iter().enumerate() {
+            let old = params.0[i];
+            params.0[i] = old + H;
+            let jk = model.fkine(params)[tip];
+            params.0[i] = old;
+            jac.set_column(k, &((jk - j0[tip]) / H));
+        }
+        let theta = Vector5::from_fn(|k, _| params.0[idx[k]]);
+        let prior_v = Vector5::from_fn(|k, _| prior[k]);
+        let damping = 20.0;
+        let a: Matrix5<f64> = jac.transpose() * jac + Matrix5::identity() * (w_prior + damping);
+        let g = jac.transpose() * r + (theta - prior_v) * w_prior;
+        let Some(chol) = a.cholesky() else {
+            return;
+        };
+        let delta = chol.solve(&(-g));
+        for (k, &i) in idx.iter().enumerate() {
+            params.0[i] = limits.clamp(i - 36, params.0[i] + delta[k]);
+        }
+    }
+}
+
+/// Deterministic sampler of whole frames' hand parameters.
+#[derive(Debug, Clone)]
+pub struct FrameSampler {
+    config: SamplerConfig,
+    model: HandModel,
+    limits: JointLimits,
+    /// Thumb angles (rad) per gesture, solved once on the typical hand.
+    thumb_templates: [[f64; 5]; Gesture::COUNT],
+}
+
+impl FrameSampler {
+    pub fn new(config: SamplerConfig) -> Result<Self> {
+        config.validate()?;
+        let model = HandModel::default();
+        let limits = JointLimits::default();
+        let mut thumb_templates = [[0.0; 5]; Gesture::COUNT];
+        for g in Gesture::ALL {
+            thumb_templates[g.index()] = solve_thumb_template(&model, &limits, g);
+        }
+        Ok(FrameSampler {
+            config,
+            model,
+            limits,
+            thumb_templates,
+        })
+    }
+
+    pub fn config(&self) -> &SamplerConfig {
+        &self.config
+    }
+
+    pub fn model(&self) -> &HandModel {
+        &self.model
+    }
+
+    pub fn limits(&self) -> &JointLimits {
+        &self.limits
+    }
+
+    /// The thumb angles (rad) a gesture starts from, before noise.
+    pub fn thumb_template(&self, gesture: Gesture) -> [f64; 5] {
+        self.thumb_templates[gesture.index()]
+    }
+
+    /// Subject `subject`'s shape ([`subject_shape`]).
+    pub fn shape(&self, seed: u64, subject: u32) -> HandShape {
+        subject_shape(seed, subject)
+    }
+
+    /// Λ of frame `index` of `frame_seed` for subject `subject` of dataset `seed`.
+    pub fn params(&self, seed: u64, subject: u32, frame_seed: u64, index: u64) -> HandParams {
+        self.sample(seed, subject, frame_seed, index).params
+    }
+
+    /// A hand for frame `index` of `frame_seed`, subject `subject`, dataset `seed`.
+    pub fn sample(&self, seed: u64, subject: u32, frame_seed: u64, index: u64) -> SampledHand {
+        let shape = subject_shape(seed, subject);
+        let mut rng = SynthRng::from_parts(&[stream::POSE, seed, frame_seed, index]);
+        self.sample_with(&shape, &mut rng)
+    }
+
+    /// A hand of a given shape from a caller's RNG.
+    pub fn sample_with<R: Rng + ?Sized>(&self, shape: &HandShape, rng: &mut R) -> SampledHand {
+        let cfg = &self.config;
+        let gesture = Gesture::ALL[weighted_choice(rng, &cfg.gesture_weights)];
+        let view = ViewKind::ALL[weighted_choice(rng, &cfg.view_weights)];
+        let mut params = HandParams::from_parts(shape, &HandPose::default());
+        let angles = self.gesture_angles(gesture, rng);
+        params.angles_mut().copy_from_slice(&angles);
+        if let ThumbSpec::Contact(f) = gesture_spec(gesture).thumb {
+            let prior = self.thumb_templates[gesture.index()];
+            let dims = HandDimensions::for_shape(shape);
+            fit_contact(&self.model, &self.limits, &mut params, f, &dims, &prior, 4);
+        }
+        let mut draw = self.view_draw(view, rng);
+        let mut arm = ArmPose {
+            wrist_flexion_rad: uniform(rng, cfg.wrist_flexion_rad),
+            wrist_deviation_rad: uniform(rng, cfg.wrist_deviation_rad),
+        };
+        // In the front views the person stands behind the hand: the forearm leaves away from
+        // the camera. Mirror the tilt and the wrist flexion when it would come toward it.
+        if view != ViewKind::Egocentric && (draw.rotation() * arm.forearm_direction_hand()).z < 0.0
+        {
+            draw.beta = -draw.beta;
+            arm.wrist_flexion_rad = -arm.wrist_flexion_rad;
+        }
+        let rot = draw.rotation();
+        params.0[3..6].copy_from_slice(rot.scaled_axis().as_slice());
+        let rel = self.model.fkine(&params);
+        let t = self.place(&rel, hand_size(shape), rng);
+        params.0[0..3].copy_from_slice(t.as_slice());
+        SampledHand {
+            params,
+            gesture,
+            view,
+            arm,
+        }
+    }
+
+    /// The 25 angles (rad) of a gesture: template, couplings, noise, clamped to the limits.
+    pub fn gesture_angles<R: Rng + ?Sized>(&self, gesture: Gesture, rng: &mut R) -> [f64; 25] {
+        let spec = gesture_spec(gesture);
+        let mut a = [0.0; N_ANGLES];
+        finger_angles(&spec, Some(rng), &mut a);
+        let thumb: [f64; 5] = match spec.thumb {
+            ThumbSpec::Random => {
+                std::array::from_fn(|k| uniform(rng, RELAXED_THUMB_BOX_DEG[k]).to_radians())
+            }
+            _ => self.thumb_templates[gesture.index()],
+        };
+        a[..5].copy_from_slice(&thumb);
+        let sd = self.config.angle_noise_rad;
+        for v in a.iter_mut() {
+            *v += sd * normal(rng);
+        }
+        clamp_angles(&self.limits, &mut a);
+        a
+    }
+
+    fn view_draw<R: Rng + ?Sized>(&self, view: ViewKind, rng: &mut R) -> ViewDraw {
+        let t = self.config.max_tilt_rad;
+        match view {
+            ViewKind::PalmFront | ViewKind::BackFront => ViewDraw {
+                view,
+                gamma: rng.random_range(-PI..PI),
+                alpha: uniform(rng, (-t, t)),
+                beta: uniform(rng, (-t, t)),
+            },
+            ViewKind::Egocentric => ViewDraw {
+                view,
+                gamma: rng.random_range(-PI / 2.0..PI / 2.0),
+                alpha: uniform(rng, self.config.egocentric_pitch_rad),
+                beta: rng.random_range(-0.45..0.45),
+            },
+        }
+    }
+
+    /// b_t for joints computed with b_t = 0: MMCP depth from the range, image position
+    /// uniform among those keeping the joints inside.
+    fn place<R: Rng + ?Sized>(&self, rel: &Joints, size: f64, rng: &mut R) -> Vector3<f64> {
+        let k = &self.config.intrinsics;
+        let margin_mm = 15.0 * size;
+        let mut z = uniform(rng, self.config.distance_mm);
+        let (w, h) = (f64::from(k.width) - 1.0, f64::from(k.height) - 1.0);
+        for _ in 0..60 {
+            let mut b = [
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+                f64::NEG_INFINITY,
+                f64::INFINITY,
+            ];
+            let mut in_front = true;
+            for j in rel {
+                let zj = z + j.z;
+                if zj < 100.0 {
+                    in_front = false;
+                    break;
+                }
+                let mu = k.fx * margin_mm / zj + self.config.margin_px;
+                let mv = k.fy * margin_mm / zj + self.config.margin_px;
+                b[0] = b[0].max((mu - k.cx) * zj / k.fx - j.x);
+                b[1] = b[1].min((w - mu - k.cx) * zj / k.fx - j.x);
+                b[2] = b[2].max((mv - k.cy) * zj / k.fy - j.y);
+                b[3] = b[3].min((h - mv - k.cy) * zj / k.fy - j.y);
+            }
+            if in_front && b[0] <= b[1] && b[2] <= b[3] {
+                return Vector3::new(uniform(rng, (b[0], b[1])), uniform(rng, (b[2], b[3])), z);
+            }
+            z *= 1.06;
+        }
+        Vector3::new(0.0, 0.0, z)
+    }
+}
+
+/// The random parts of a view: in-plane angle γ and two tilts (front views: about the image
+/// x and y axes; egocentric: pitch away from the camera and roll about the fingers).
+#[derive(Debug, Clone, Copy)]
+struct ViewDraw {
+    view: ViewKind,
+    gamma: f64,
+    alpha: f64,
+    beta: f64,
+}
+
+impl ViewDraw {
+    /// Hand-base → camera rotation.
+    fn rotation(&self) -> Rotation3<f64> {
+        let rx = |a: f64| Rotation3::from_axis_angle(&Vector3::x_axis(), a);
+        let ry = |a: f64| Rotation3::from_axis_angle(&Vector3::y_axis(), a);
+        let rz = |a: f64| Rotation3::from_axis_angle(&Vector3::z_axis(), a);
+        match self.view {
+            // b_r = 0 shows the palm, fingers to the right, thumb down.
+            ViewKind::PalmFront => rz(self.gamma) * rx(self.alpha) * ry(self.beta),
+            ViewKind::BackFront => rz(self.gamma) * rx(self.alpha) * ry(self.beta) * rx(PI),
+            ViewKind::Egocentric => {
+                // Back toward the camera, fingers up (−y), thumb to the image's left; then the
+                // fingers pitch away from the camera.
+                let back_up = Rotation3::from_matrix_unchecked(Matrix3::from_columns(&[
+                    -Vector3::y(),
+                    -Vector3::x(),
+                    -Vector3::z(),
+                ]));
+                rz(self.gamma) * rx(-self.alpha) * back_up * rx(self.beta)
+            }
+        }
+    }
+}
+
+/// Thumb target for "over the middle phalanx of `f`": the phalanx's midpoint moved outward
+/// (away from the palm) by the two radii.
+fn over_target(j: &Joints, f: Finger, dims: &HandDimensions) -> Vector3<f64> {
+    let c = f.chain_joints();
+    let (pip, dip) = (j[c[0].index()], j[c[1].index()]);
+    let mid = (pip + dip) * 0.5;
+    let bone = (dip - pip).normalize();
+    let out = mid - j[Joint::MMCP.index()];
+    let mut n = out - bone * out.dot(&bone);
+    if n.norm() < 1e-6 {
+        n = -Vector3::z();
+    }
+    let gap = dims.bone_radius_mm[f.index()][1] + dims.bone_radius_mm[0][2];
+    mid + n.normalize() * gap
+}
+
+fn contact_target(j: &Joints, f: Finger, dims: &HandDimensions) -> Vector3<f64> {
+    let tip = j[f.chain_joints()[2].index()];
+    let d = j[Joint::TTIP.index()] - tip;
+    let dir = if d.norm() > 1e-6 {
+        d.normalize()
+    } else {
+        -Vector3::z()
+    };
+    let gap = CONTACT_SHARE * (dims.bone_radius_mm[f.index()][2] + dims.bone_radius_mm[0][2]);
+    tip + dir * gap
+}
+
+fn fit_contact(
+    model: &HandModel,
+    limits: &JointLimits,
+    params: &mut HandParams,
+    f: Finger,
+    dims: &HandDimensions,
+    prior: &[f64; 5],
+    iterations: usize,
+) {
+    fit_thumb(
+        model,
+        limits,
+        params,
+        |j| contact_target(j, f, dims),
+        prior,
+        50.0,
+        iterations,
+    );
+}
+
+/// The thumb angles of a gesture on the typical hand with the gesture's mean finger pose.
+fn solve_thumb_template(model: &HandModel, limits: &JointLimits, g: Gesture) -> [f64; 5] {
+    let spec = gesture_spec(g);
+    let deg = |a: [f64; 5]| a.map(f64::to_radians);
+    let start = match spec.thumb {
+        ThumbSpec::Fixed(a) => return deg(a),
+        ThumbSpec::Random => {
+            return RELAXED_THUMB_BOX_DEG.map(|(lo, hi)| (0.5 * (lo + hi)).to_radians())
+        }
+        ThumbSpec::Over(_) => deg([15.0, 40.0, 0.0, 35.0, 30.0]),
+        ThumbSpec::Contact(_) => deg([0.0, 35.0, 0.0, 30.0, 30.0]),
+        ThumbSpec::Up => deg([-10.0, 0.0, 0.0, 0.0, 0.0]),
+    };
+    let shape = HandShape::typical_adult();
+    let dims = HandDimensions::typical_adult();
+    let mut p = HandParams::from_parts(&shape, &HandPose::default());
+    // The gesture's mean finger pose.
+    let mut a = [0.0; N_ANGLES];
+    finger_angles(&spec, None::<&mut SynthRng>, &mut a);
+    a[..5].copy_from_slice(&start);
+    clamp_angles(limits, &mut a);
+    p.angles_mut().copy_from_slice(&a);
+    match spec.thumb {
+        ThumbSpec::Over(f) => fit_thumb(
+            model,
+            limits,
+            &mut p,
+            |j| over_target(j, f, &dims),
+            &start,
+            50.0,
+            60,
+        ),
+        ThumbSpec::Contact(f) => {
+            fit_contact(model, limits, &mut p, f, &dims, &start, 60);
+        }
+        ThumbSpec::Up => {
+            let length: f64 = (0..3).map(|k| shape.bone(Finger::Thumb, k)).sum();
+            let dir = Vector3::new(0.2, 1.0, 0.15).normalize();
+            fit_thumb(
+                model,
+                limits,
+                &mut p,
+                |j| j[Joint::TMCP.index()] + dir * (0.97 * length),
+                &start,
+                50.0,
+                60,
+            );
+        }
+        _ => {}
+    }
+    std::array::from_fn(|k| p.0[angle_index(Finger::Thumb, k)])
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn contact_gestures_bring_the_thumb_to_the_index_tip() {
+        let s = FrameSampler::new(SamplerConfig::new(Intrinsics::NYU)).unwrap();
+        let mut sum = 0.0;
+        let mut n = 0;
+        for i in 0..200 {
+            let h = s.sample(1, i % 7, 3, u64::from(i));
+            if h.gesture == Gesture::Pinch || h.gesture == Gesture::Ok {
+                let j = s.model().fkine(&h.params);
+                sum += (j[Joint::TTIP.index()] - j[Joint::ITIP.index()]).norm();
+                n += 1;
+            }
+        }
+        assert!(n > 10);
+        let mean = sum / n as f64;
+        // The pads touch: tip joints about 14 mm apart, not the 100+ mm of an open hand.
+        assert!(mean < 30.0, "mean thumb–index tip distance {mean:.1} mm");
+    }
+
+    #[test]
+    fn fist_thumb_lies_near_the_middle_finger() {
+        let s = FrameSampler::new(SamplerConfig::new(Intrinsics::NYU)).unwrap();
+        let spec = gesture_spec(Gesture::Fist);
+        let mut a = [0.0; N_ANGLES];
+        finger_angles(&spec, None::<&mut SynthRng>, &mut a);
+        a[..5].copy_from_slice(&s.thumb_template(Gesture::Fist));
+        let mut p = HandParams::from_parts(&HandShape::typical_adult(), &HandPose::default());
+        p.angles_mut().copy_from_slice(&a);
+        let j = s.model().fkine(&p);
+        let target = over_target(&j, Finger::Middle, &HandDimensions::typical_adult());
+        let d = (j[Joint::TTIP.index()] - target).norm();
+        assert!(d < 15.0, "thumb tip {d:.1} mm from its fist target");
+    }
+}
