@@ -264,3 +264,20 @@ fn data_synth_writes_shards_deterministically() {
     assert_eq!(manifest["frames"], 12);
     assert_eq!(manifest["shards"], 3);
 }
+
+#[test]
+fn data_sheet_tiles_the_real_frame_and_synthetic_ones() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("sheet.png");
+    let o = kinehand(&[
+        "data",
+        "sheet",
+        "--count",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let img = image::open(&out).unwrap();
+    assert_eq!((img.width(), img.height()), (4 * 176, 176));
+}

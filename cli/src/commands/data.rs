@@ -23,6 +23,22 @@ use std::time::Instant;
 pub enum DataCommand {
     /// Render synthetic subjects into pre-processed shards.
     Synth(SynthArgs),
+    /// A contact sheet: the real NYU frame 1 crop next to synthetic crops, skeletons drawn.
+    Sheet(SheetArgs),
+}
+
+#[derive(Args)]
+pub struct SheetArgs {
+    #[arg(long, default_value_t = 1)]
+    seed: u64,
+    /// Synthetic tiles after the real one.
+    #[arg(long, default_value_t = 11)]
+    count: u32,
+    /// The NYU folder with `depth_1_0000001.png` (default: the shared data).
+    #[arg(long)]
+    nyu_root: Option<PathBuf>,
+    #[arg(long)]
+    out: PathBuf,
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -89,7 +105,64 @@ struct SynthManifest {
 pub fn run(command: DataCommand) -> Result<()> {
     match command {
         DataCommand::Synth(a) => synth(a),
+        DataCommand::Sheet(a) => sheet(a),
     }
+}
+
+fn sheet(args: SheetArgs) -> Result<()> {
+    use image::{GenericImage, Rgb, RgbImage};
+    use kinehand_data::picture::{crop_picture, draw_points, draw_skeleton};
+    use nalgebra::Vector2;
+    let cube = CubeConfig::default();
+    let n = cube.size_px as u32;
+    let tiles = args.count + 1;
+    let cols = 4u32;
+    let rows = tiles.div_ceil(cols);
+    let mut sheet = RgbImage::new(cols * n, rows * n);
+    let mut localizer = Localizer::new(LocalizeConfig::default());
+    let mut pre = Preprocessor::new(cube);
+    let mut crop = Crop {
+        geometry: CubeFrame::new(Vector3::new(0.0, 0.0, 500.0), cube)?,
+        image: Vec::new(),
+    };
+    let grid = |crop: &Crop, p: &Vector3<f64>| {
+        let g = crop.geometry.cube_to_grid(&crop.geometry.camera_to_cube(p));
+        Vector2::new(g.x, g.y)
+    };
+    // Tile 0: the real frame, found automatically, its 14 NYU labels as crosses.
+    let root = args
+        .nyu_root
+        .unwrap_or_else(|| kinehand_data::shared_data_dir().join("nyu"));
+    let reader =
+        kinehand_data::readers::open_dataset(kinehand_hand::joint_map::DatasetFormat::Nyu, &root)?;
+    let real = reader.frame(0)?;
+    let com = localizer.automatic(&real.frame)?;
+    pre.run(&real.frame, &com, &mut crop)?;
+    let mut tile = crop_picture(&crop, 1);
+    let px: Vec<Vector2<f64>> = real.points.iter().map(|p| grid(&crop, p)).collect();
+    draw_points(&mut tile, &px, Rgb([255, 60, 60]));
+    sheet.copy_from(&tile, 0, 0)?;
+    // Synthetic tiles: NYU's camera, noise and background, the same pre-processing.
+    let config = SynthConfig::new(args.seed, Intrinsics::NYU).with_background();
+    let mut synth = Synthesizer::new(config)?;
+    for k in 1..tiles {
+        let f = synth.synth_frame(k % 5, 1, u64::from(k))?;
+        let com = localizer.centre_from_joints(&f.frame, &f.joints)?;
+        pre.run(&f.frame, &com, &mut crop)?;
+        let mut tile = crop_picture(&crop, 1);
+        draw_skeleton(&mut tile, &f.joints.map(|j| grid(&crop, &j)));
+        sheet.copy_from(&tile, (k % cols) * n, (k / cols) * n)?;
+    }
+    sheet
+        .save(&args.out)
+        .with_context(|| format!("cannot write {}", args.out.display()))?;
+    println!(
+        "wrote {} ({} tiles: NYU frame 1, then {} synthetic)",
+        args.out.display(),
+        tiles,
+        args.count
+    );
+    Ok(())
 }
 
 fn synth(args: SynthArgs) -> Result<()> {
