@@ -625,10 +625,6 @@ struct CapsuleRow {
     zmin: f32,
 }
 
-/// The capsule's depth along each pixel's ray `(x, 1·y, 1)` of one row span, kept where nearer.
-/// Branch-free so that it vectorizes: the infinite cylinder's entry `t`, used where its axis
-/// coordinate lies on the segment, else the end sphere on that side (the exact capsule
-/// entry); no hit where the ray misses the cylinder.
 /// The capsule's depth along each pixel's ray `(x, y, 1)` of one row span, kept where nearer
 /// (0 in the buffer means empty). Branch-free within blocks of [`LANES`] pixels so that it
 /// vectorizes: the infinite cylinder's entry `t`, used where its axis coordinate lies on the
@@ -636,12 +632,23 @@ struct CapsuleRow {
 /// misses the cylinder. The spheres are only evaluated for blocks where a pixel needs them.
 #[inline(always)]
 fn capsule_kernel(row: &mut [f32], xs: &[f32], k: &CapsuleRow) {
+    for_blocks(row, xs, |r, x| capsule_block(r, x, k));
+}
+
+/// Runs `block` over a row span in blocks of [`LANES`] pixels (the last one padded), so the
+/// per-block arithmetic has fixed-size arrays the compiler vectorizes.
+#[inline(always)]
+fn for_blocks(
+    row: &mut [f32],
+    xs: &[f32],
+    mut block: impl FnMut(&mut [f32; LANES], &[f32; LANES]),
+) {
     let mut rc = row.chunks_exact_mut(LANES);
     let mut xc = xs.chunks_exact(LANES);
     for (r, x) in (&mut rc).zip(&mut xc) {
         let r: &mut [f32; LANES] = r.try_into().expect("chunk of LANES");
         let x: &[f32; LANES] = x.try_into().expect("chunk of LANES");
-        capsule_block(r, x, k);
+        block(r, x);
     }
     let rest = rc.into_remainder();
     let n = rest.len();
@@ -650,7 +657,7 @@ fn capsule_kernel(row: &mut [f32], xs: &[f32], k: &CapsuleRow) {
         let mut x = [0.0f32; LANES];
         r[..n].copy_from_slice(rest);
         x[..n].copy_from_slice(xc.remainder());
-        capsule_block(&mut r, &x, k);
+        block(&mut r, &x);
         rest.copy_from_slice(&r[..n]);
     }
 }
@@ -723,23 +730,7 @@ struct SlabRow {
 
 #[inline(always)]
 fn slab_kernel(row: &mut [f32], xs: &[f32], k: &SlabRow) {
-    let mut rc = row.chunks_exact_mut(LANES);
-    let mut xc = xs.chunks_exact(LANES);
-    for (r, x) in (&mut rc).zip(&mut xc) {
-        let r: &mut [f32; LANES] = r.try_into().expect("chunk of LANES");
-        let x: &[f32; LANES] = x.try_into().expect("chunk of LANES");
-        slab_block(r, x, k);
-    }
-    let rest = rc.into_remainder();
-    let n = rest.len();
-    if n > 0 {
-        let mut r = [0.0f32; LANES];
-        let mut x = [0.0f32; LANES];
-        r[..n].copy_from_slice(rest);
-        x[..n].copy_from_slice(xc.remainder());
-        slab_block(&mut r, &x, k);
-        rest.copy_from_slice(&r[..n]);
-    }
+    for_blocks(row, xs, |r, x| slab_block(r, x, k));
 }
 
 #[inline(always)]
