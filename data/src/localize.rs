@@ -71,7 +71,6 @@ impl Default for LocalizeConfig {
 #[derive(Debug, Clone, Default)]
 pub struct Localizer {
     pub config: LocalizeConfig,
-    depths: Vec<f64>,
     histogram: Vec<u32>,
     mask: Vec<u8>,
     stack: Vec<u32>,
@@ -152,45 +151,66 @@ impl Localizer {
         let (w, h) = (frame.width(), frame.height());
         let clip = |x: f64, n: usize| x.round().clamp(0.0, n as f64 - 1.0) as usize;
         let (u0, u1, v0, v1) = (clip(b.u0, w), clip(b.u1, w), clip(b.v0, h), clip(b.v1, h));
-        self.depths.clear();
+        // A histogram of the raw depths in the box: walking its bins in order is walking the
+        // sorted depths, without sorting.
+        self.histogram.resize(1 << 16, 0);
+        let (mut rmin, mut rmax, mut total, mut all_sum) = (usize::MAX, 0usize, 0u64, 0u64);
         for v in v0..=v1 {
-            for u in u0..=u1 {
-                if let Some(d) = frame.depth_mm(u, v) {
-                    self.depths.push(d);
+            for &p in &frame.pixels[v * w + u0..=v * w + u1] {
+                if p != 0 {
+                    self.histogram[p as usize] += 1;
+                    rmin = rmin.min(p as usize);
+                    rmax = rmax.max(p as usize);
+                    total += 1;
+                    all_sum += u64::from(p);
                 }
             }
         }
-        if self.depths.is_empty() {
+        if total == 0 {
             return Err(LocalizeError::EmptyBox { u0, v0, u1, v1 });
         }
-        self.depths.sort_unstable_by(f64::total_cmp);
+        let unit = frame.depth_unit_mm;
         let gap = self.config.cluster_gap_mm;
-        // Clusters as index ranges of the sorted depths.
-        let mut best: Option<(usize, usize)> = None;
-        let mut start = 0;
-        let total = self.depths.len();
-        for i in 1..=total {
-            if i == total || self.depths[i] - self.depths[i - 1] > gap {
-                let (lo, hi) = (self.depths[start], self.depths[i - 1]);
-                let size = i - start;
+        // Clusters: runs of measured values with no gap wider than `gap` between neighbours.
+        // Each is (count, sum of raw values, lowest, highest).
+        let mut best: Option<(u64, u64)> = None;
+        let mut cluster = (0u64, 0u64, rmin, rmin);
+        let mut prev = rmin;
+        for r in rmin..=rmax + 1 {
+            let c = if r <= rmax { self.histogram[r] } else { 0 };
+            let end = r == rmax + 1;
+            if c == 0 && !end {
+                continue;
+            }
+            if end || (r - prev) as f64 * unit > gap {
+                let (size, sum, lo, hi) = cluster;
+                let (lo_mm, hi_mm) = (lo as f64 * unit, hi as f64 * unit);
                 let better = match depth_range {
                     // The biggest cluster that overlaps the joints' depths.
                     Some((zmin, zmax)) => {
-                        hi >= zmin - gap
-                            && lo <= zmax + gap
-                            && best.is_none_or(|(s, e)| size > e - s)
+                        hi_mm >= zmin - gap
+                            && lo_mm <= zmax + gap
+                            && best.is_none_or(|(n, _)| size > n)
                     }
                     // The nearest cluster holding at least a tenth of the box.
                     None => best.is_none() && size * 10 >= total,
                 };
                 if better {
-                    best = Some((start, i));
+                    best = Some((size, sum));
                 }
-                start = i;
+                cluster = (0, 0, r, r);
+            }
+            if !end {
+                cluster.0 += u64::from(c);
+                cluster.1 += u64::from(c) * r as u64;
+                cluster.3 = r;
+                prev = r;
             }
         }
-        let (s, e) = best.unwrap_or((0, total));
-        let depth = self.depths[s..e].iter().sum::<f64>() / (e - s) as f64;
+        self.histogram[rmin..=rmax].fill(0);
+        // No cluster qualified: the mean of everything in the box.
+        let (n, sum) = best.unwrap_or((total, all_sum));
+        let depth = sum as f64 / n as f64 * unit;
         let (uc, vc) = (0.5 * (b.u0 + b.u1), 0.5 * (b.v0 + b.v1));
         Ok(frame.intrinsics.uvd_to_xyz(uc, vc, depth))
     }
@@ -326,5 +346,75 @@ impl Localizer {
         }
         self.points = best_points;
         Ok(c)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::camera::Intrinsics;
+
+    /// A frame with a square "hand" at 600–610 mm in front of a wall at 1000 mm.
+    fn hand_and_wall() -> DepthFrame {
+        let mut f = DepthFrame::empty(Intrinsics::ICVL, 1.0);
+        f.pixels.fill(1000);
+        for v in 100..140 {
+            for u in 140..180 {
+                f.pixels[v * 320 + u] = 600 + ((u + v) % 11) as u16;
+            }
+        }
+        f
+    }
+
+    #[test]
+    fn a_box_takes_the_depth_cluster_of_the_hand_not_the_wall() {
+        let f = hand_and_wall();
+        let mut loc = Localizer::new(LocalizeConfig::default());
+        // The box holds more wall than hand.
+        let b = PixelBox {
+            u0: 120.0,
+            v0: 80.0,
+            u1: 200.0,
+            v1: 160.0,
+        };
+        let com = loc.centre_from_box(&f, &b).unwrap();
+        let mean_hand: f64 = (100..140)
+            .flat_map(|v| (140..180).map(move |u| 600.0 + ((u + v) % 11) as f64))
+            .sum::<f64>()
+            / 1600.0;
+        assert!((com.z - mean_hand).abs() < 1e-9, "{}", com.z);
+        let c = f.intrinsics.xyz_to_uvd(&com);
+        assert!((c.x - 160.0).abs() < 1e-9 && (c.y - 120.0).abs() < 1e-9);
+        // Joints at the wall's depth pick the wall's cluster instead.
+        let joints = [
+            f.intrinsics.uvd_to_xyz(130.0, 90.0, 990.0),
+            f.intrinsics.uvd_to_xyz(190.0, 150.0, 1000.0),
+        ];
+        let com = loc.centre_from_joints(&f, &joints).unwrap();
+        assert_eq!(com.z, 1000.0);
+        // An empty box is an error, not a panic.
+        let empty = DepthFrame::empty(Intrinsics::ICVL, 1.0);
+        assert!(matches!(
+            loc.centre_from_box(&empty, &b),
+            Err(LocalizeError::EmptyBox { .. })
+        ));
+    }
+
+    #[test]
+    fn automatic_finds_the_nearest_object() {
+        let f = hand_and_wall();
+        let com = Localizer::new(LocalizeConfig::default())
+            .automatic(&f)
+            .unwrap();
+        let c = f.intrinsics.xyz_to_uvd(&com);
+        assert!(
+            (c.x - 159.5).abs() < 1.0 && (c.y - 119.5).abs() < 1.0,
+            "{c:?}"
+        );
+        assert!(com.z > 600.0 && com.z < 611.0);
+        assert_eq!(
+            Localizer::default().automatic(&DepthFrame::empty(Intrinsics::ICVL, 1.0)),
+            Err(LocalizeError::EmptyFrame)
+        );
     }
 }

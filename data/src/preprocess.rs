@@ -130,7 +130,7 @@ pub struct Crop {
 pub struct Preprocessor {
     pub cube: CubeConfig,
     zbuf: Vec<f32>,
-    counts: Vec<u8>,
+    spans: Vec<(usize, usize)>,
 }
 
 impl Preprocessor {
@@ -138,7 +138,7 @@ impl Preprocessor {
         Preprocessor {
             cube,
             zbuf: Vec::new(),
-            counts: Vec::new(),
+            spans: Vec::new(),
         }
     }
 
@@ -196,57 +196,72 @@ impl Preprocessor {
         let r = geo.r_cam.matrix();
         let unit = frame.depth_unit_mm;
         let mut any = false;
-        for v in v0..=v1 {
+        // A hand close to the camera covers several camera pixels per grid cell even at the
+        // cube's far side: then every `stride`-th pixel in each direction still puts a
+        // sample into every cell, and the rest add nothing the z-buffer needs.
+        let cells_px = ps * k.fx.min(k.fy.abs()) / (com_mm.z + half);
+        let stride = (cells_px.floor() as usize).max(1);
+        let band = raw_hi - raw_lo;
+        // One unsigned compare for the depth band (0, no measurement, falls below it).
+        let in_band = |raw: u16| raw.wrapping_sub(raw_lo) <= band;
+        const BLOCK: usize = 32;
+        for v in (v0..=v1).step_by(stride) {
             let row = &frame.pixels[v * w + u0..=v * w + u1];
-            for (du, &raw) in row.iter().enumerate() {
-                // One unsigned compare for the depth band (0, no measurement, falls below it).
-                if raw.wrapping_sub(raw_lo) > raw_hi - raw_lo {
+            for (b, block) in row.chunks(BLOCK).enumerate() {
+                // Most of the window is empty or far: test a block at once (vectorized).
+                if !block.iter().fold(false, |acc, &raw| acc | in_band(raw)) {
                     continue;
                 }
-                let u = u0 + du;
-                let d = f64::from(raw) * unit;
-                let p = Vector3::new(
-                    (u as f64 - k.cx) * d / k.fx,
-                    (v as f64 - k.cy) * d / k.fy,
-                    d,
-                );
-                let c = r * (p - com_mm);
-                if c.x.abs() >= half || c.y.abs() >= half || c.z.abs() >= half {
-                    continue;
-                }
-                // A camera pixel may cover several grid cells (far or low-resolution sensors):
-                // splat it over its footprint so the crop has no holes.
-                let footprint = d / k.fx / ps;
-                let gx = (c.x + half) / ps;
-                let gy = (c.y + half) / ps;
-                let z = c.z as f32;
-                if footprint <= 1.0 {
-                    let i = gx as usize;
-                    let j = gy as usize;
-                    let cell = &mut self.zbuf[j * n + i];
-                    if z < *cell {
-                        *cell = z;
+                for (bi, &raw) in block.iter().enumerate() {
+                    let du = b * BLOCK + bi;
+                    if !in_band(raw) || du % stride != 0 {
+                        continue;
                     }
-                } else {
-                    let hf = 0.5 * footprint;
-                    let (i0, i1) = (
-                        (gx - hf).floor().max(0.0) as usize,
-                        ((gx + hf).ceil() as usize).min(n),
+                    let u = u0 + du;
+                    let d = f64::from(raw) * unit;
+                    let p = Vector3::new(
+                        (u as f64 - k.cx) * d / k.fx,
+                        (v as f64 - k.cy) * d / k.fy,
+                        d,
                     );
-                    let (j0, j1) = (
-                        (gy - hf).floor().max(0.0) as usize,
-                        ((gy + hf).ceil() as usize).min(n),
-                    );
-                    for j in j0..j1 {
-                        for i in i0..i1 {
-                            let cell = &mut self.zbuf[j * n + i];
-                            if z < *cell {
-                                *cell = z;
+                    let c = r * (p - com_mm);
+                    if c.x.abs() >= half || c.y.abs() >= half || c.z.abs() >= half {
+                        continue;
+                    }
+                    // A camera pixel may cover several grid cells (far or low-resolution sensors):
+                    // splat it over its footprint so the crop has no holes.
+                    let footprint = d / k.fx / ps;
+                    let gx = (c.x + half) / ps;
+                    let gy = (c.y + half) / ps;
+                    let z = c.z as f32;
+                    if footprint <= 1.0 {
+                        let i = gx as usize;
+                        let j = gy as usize;
+                        let cell = &mut self.zbuf[j * n + i];
+                        if z < *cell {
+                            *cell = z;
+                        }
+                    } else {
+                        let hf = 0.5 * footprint;
+                        let (i0, i1) = (
+                            (gx - hf).floor().max(0.0) as usize,
+                            ((gx + hf).ceil() as usize).min(n),
+                        );
+                        let (j0, j1) = (
+                            (gy - hf).floor().max(0.0) as usize,
+                            ((gy + hf).ceil() as usize).min(n),
+                        );
+                        for j in j0..j1 {
+                            for i in i0..i1 {
+                                let cell = &mut self.zbuf[j * n + i];
+                                if z < *cell {
+                                    *cell = z;
+                                }
                             }
                         }
                     }
+                    any = true;
                 }
-                any = true;
             }
         }
         if !any {
@@ -256,53 +271,54 @@ impl Preprocessor {
         out.image.clear();
         out.image.resize(n * n, 1.0);
         let scale = 1.0 / half as f32;
-        median3x3(&self.zbuf, n, &mut out.image, scale, &mut self.counts);
+        median3x3(&self.zbuf, n, &mut out.image, scale, &mut self.spans);
         Ok(())
     }
 }
 
 /// 3×3 median of the z-buffer (empty cells count as background), normalized by `scale`;
-/// background and empty cells become +1. `counts` is scratch.
-fn median3x3(zbuf: &[f32], n: usize, out: &mut [f32], scale: f32, counts: &mut Vec<u8>) {
-    // Measured cells per 3×3 window, by two box passes: a window with fewer than five has an
-    // empty median (background), which is most of the crop, so it needs no sort.
-    counts.clear();
-    counts.resize(2 * n * n, 0);
-    let (rows, cols) = counts.split_at_mut(n * n);
-    for j in 0..n {
-        let z = &zbuf[j * n..(j + 1) * n];
-        let r = &mut rows[j * n..(j + 1) * n];
-        for (i, c) in r.iter_mut().enumerate() {
-            let lo = i.saturating_sub(1);
-            let hi = (i + 1).min(n - 1);
-            *c = z[lo..=hi].iter().map(|v| u8::from(v.is_finite())).sum();
+/// background and empty cells become +1. `spans` is scratch.
+fn median3x3(zbuf: &[f32], n: usize, out: &mut [f32], scale: f32, spans: &mut Vec<(usize, usize)>) {
+    // Each row's measured span: windows outside the spans of their three rows hold no
+    // measurement, so their median is background. Most of the crop is, so it needs no work.
+    spans.clear();
+    spans.extend(zbuf.chunks_exact(n).map(|row| {
+        match (
+            row.iter().position(|v| v.is_finite()),
+            row.iter().rposition(|v| v.is_finite()),
+        ) {
+            (Some(lo), Some(hi)) => (lo, hi),
+            _ => (usize::MAX, 0),
         }
-    }
+    }));
+    out.fill(1.0);
     for j in 0..n {
-        let lo = j.saturating_sub(1);
-        let hi = (j + 1).min(n - 1);
-        for i in 0..n {
-            cols[j * n + i] = (lo..=hi).map(|jj| rows[jj * n + i]).sum();
+        let (mut lo, mut hi) = (usize::MAX, 0);
+        for &(a, b) in &spans[j.saturating_sub(1)..=(j + 1).min(n - 1)] {
+            lo = lo.min(a);
+            hi = hi.max(b);
         }
-    }
-    for j in 0..n {
-        for i in 0..n {
-            let o = &mut out[j * n + i];
-            if cols[j * n + i] < 5 {
-                *o = 1.0;
-                continue;
-            }
+        if lo > hi {
+            continue;
+        }
+        for i in lo.saturating_sub(1)..=(hi + 1).min(n - 1) {
             let mut win = [f32::INFINITY; 9];
+            let mut filled = 0;
             let mut k = 0;
             for jj in j as i64 - 1..=j as i64 + 1 {
                 for ii in i as i64 - 1..=i as i64 + 1 {
                     if jj >= 0 && ii >= 0 && (jj as usize) < n && (ii as usize) < n {
-                        win[k] = zbuf[jj as usize * n + ii as usize];
+                        let v = zbuf[jj as usize * n + ii as usize];
+                        filled += usize::from(v.is_finite());
+                        win[k] = v;
                     }
                     k += 1;
                 }
             }
-            *o = (median9(&mut win) * scale).clamp(-1.0, 1.0);
+            // Fewer than five measured cells: the median is empty, i.e. background.
+            if filled >= 5 {
+                out[j * n + i] = (median9(&mut win) * scale).clamp(-1.0, 1.0);
+            }
         }
     }
 }
