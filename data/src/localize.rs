@@ -221,7 +221,7 @@ impl Localizer {
         let unit = frame.depth_unit_mm;
         // The nearest depth with support: the smallest raw value d with `min_support_px`
         // pixels in [d, d + 10 mm], from a histogram of the raw values (no sort).
-        self.histogram.clear();
+        // The histogram is all zero between calls (each user clears what it filled).
         self.histogram.resize(1 << 16, 0);
         let mut valid = 0usize;
         for &p in &frame.pixels {
@@ -256,6 +256,7 @@ impl Localizer {
                 .find(|&i| self.histogram[i] > 0)
                 .unwrap_or(d)
         };
+        self.histogram.fill(0);
         let near = near_raw as f64 * unit;
         let far = near + self.config.band_mm;
 
@@ -398,6 +399,32 @@ mod tests {
             loc.centre_from_box(&empty, &b),
             Err(LocalizeError::EmptyBox { .. })
         ));
+    }
+
+    #[test]
+    fn one_localizer_gives_the_same_answers_in_any_order() {
+        let f = hand_and_wall();
+        let joints = [
+            f.intrinsics.uvd_to_xyz(150.0, 110.0, 605.0),
+            f.intrinsics.uvd_to_xyz(170.0, 130.0, 610.0),
+        ];
+        let b = PixelBox {
+            u0: 120.0,
+            v0: 80.0,
+            u1: 200.0,
+            v1: 160.0,
+        };
+        let fresh_joints = Localizer::default()
+            .centre_from_joints(&f, &joints)
+            .unwrap();
+        let fresh_box = Localizer::default().centre_from_box(&f, &b).unwrap();
+        let fresh_auto = Localizer::default().automatic(&f).unwrap();
+        let mut loc = Localizer::default();
+        for _ in 0..2 {
+            assert_eq!(loc.automatic(&f).unwrap(), fresh_auto);
+            assert_eq!(loc.centre_from_joints(&f, &joints).unwrap(), fresh_joints);
+            assert_eq!(loc.centre_from_box(&f, &b).unwrap(), fresh_box);
+        }
     }
 
     #[test]
