@@ -2,7 +2,7 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use kinehand_data::localize::{LocalizeConfig, Localizer};
-use kinehand_data::preprocess::{Crop, CubeConfig, CubeFrame, Preprocessor};
+use kinehand_data::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_data::readers::open_dataset;
 use kinehand_data::shared_data_dir;
 use kinehand_hand::joint_map::DatasetFormat;
@@ -15,10 +15,7 @@ fn depth(c: &mut Criterion) {
     let mut localizer = Localizer::new(LocalizeConfig::default());
     let com = localizer.automatic(&frame).unwrap();
     let mut pre = Preprocessor::new(CubeConfig::default());
-    let mut crop = Crop {
-        geometry: CubeFrame::new(com, CubeConfig::default()).unwrap(),
-        image: Vec::new(),
-    };
+    let mut crop = Crop::new(CubeConfig::default());
     let mut g = c.benchmark_group("nyu 640x480");
     g.bench_function("automatic localization", |b| {
         b.iter(|| localizer.automatic(black_box(&frame)).unwrap())

@@ -11,10 +11,10 @@ fn kinehand(args: &[&str]) -> Output {
 }
 
 fn nyu_labels() -> String {
-    let data = std::env::var_os("KINEHAND_DATA")
-        .map(PathBuf::from)
-        .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../../shared/data"));
-    data.join("nyu/test_labels_uvd.txt").display().to_string()
+    kinehand_data::shared_data_dir()
+        .join("nyu/test_labels_uvd.txt")
+        .display()
+        .to_string()
 }
 
 fn last_line(o: &Output) -> String {

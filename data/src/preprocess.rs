@@ -125,6 +125,21 @@ pub struct Crop {
     pub image: Vec<f32>,
 }
 
+impl Crop {
+    /// An empty crop for [`Preprocessor::run`] to fill (its geometry is a placeholder until
+    /// then: a centre 500 mm ahead).
+    pub fn new(cube: CubeConfig) -> Self {
+        Crop {
+            geometry: CubeFrame {
+                com_mm: Vector3::new(0.0, 0.0, 500.0),
+                r_cam: Rotation3::identity(),
+                cube,
+            },
+            image: Vec::new(),
+        }
+    }
+}
+
 /// Pre-processing with reusable buffers: nothing is allocated per frame after the first.
 #[derive(Debug, Clone, Default)]
 pub struct Preprocessor {
@@ -450,10 +465,7 @@ mod tests {
         ));
         let mut f = DepthFrame::empty(Intrinsics::NYU, 1.0);
         let mut pre = Preprocessor::new(CubeConfig::default());
-        let mut out = Crop {
-            geometry: CubeFrame::new(Vector3::new(0.0, 0.0, 500.0), CubeConfig::default()).unwrap(),
-            image: Vec::new(),
-        };
+        let mut out = Crop::new(CubeConfig::default());
         assert_eq!(
             pre.run(&f, &Vector3::new(0.0, 0.0, 500.0), &mut out),
             Err(PreprocessError::EmptyCube)
@@ -474,10 +486,7 @@ mod tests {
         f.pixels.fill(600);
         let mut pre = Preprocessor::new(CubeConfig::default());
         let com = Vector3::new(0.0, 0.0, 600.0);
-        let mut out = Crop {
-            geometry: CubeFrame::new(com, CubeConfig::default()).unwrap(),
-            image: Vec::new(),
-        };
+        let mut out = Crop::new(CubeConfig::default());
         pre.run(&f, &com, &mut out).unwrap();
         assert_eq!(out.image.len(), 176 * 176);
         let centre = out.image[88 * 176 + 88];

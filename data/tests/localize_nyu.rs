@@ -1,7 +1,7 @@
 //! Localization and pre-processing on the real NYU test frame 1.
 
 use kinehand_data::localize::{LocalizeConfig, Localizer};
-use kinehand_data::preprocess::{Crop, CubeConfig, CubeFrame, Preprocessor};
+use kinehand_data::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_data::{read_labels, shared_data_dir, DepthFrame, Intrinsics};
 use kinehand_hand::joint_map::DatasetFormat;
 use nalgebra::Vector3;
@@ -72,10 +72,7 @@ fn the_nyu_crop_holds_the_hand_and_the_joints_round_trip() {
         .automatic(&frame)
         .unwrap();
     let mut pre = Preprocessor::new(CubeConfig::default());
-    let mut crop = Crop {
-        geometry: CubeFrame::new(com, CubeConfig::default()).unwrap(),
-        image: Vec::new(),
-    };
+    let mut crop = Crop::new(CubeConfig::default());
     pre.run(&frame, &com, &mut crop).unwrap();
     let n = 176;
     for (i, p) in points.iter().enumerate() {

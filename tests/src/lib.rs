@@ -17,11 +17,3 @@ pub fn python() -> PathBuf {
         None => workspace_root().join(".venv/bin/python"),
     }
 }
-
-/// The shared data folder: `$KINEHAND_DATA`, else `../shared/data` beside the checkout.
-pub fn shared_data() -> PathBuf {
-    match std::env::var_os("KINEHAND_DATA") {
-        Some(p) => p.into(),
-        None => workspace_root().join("../shared/data"),
-    }
-}

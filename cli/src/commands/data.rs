@@ -4,11 +4,13 @@
 //! the frame seed varies poses, views and noise) and runs every frame through the same
 //! localization and pre-processing the service uses.
 
+use super::Format;
 use anyhow::{bail, Context, Result};
-use clap::{Args, Subcommand, ValueEnum};
+use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use kinehand_data::localize::{LocalizeConfig, Localizer};
-use kinehand_data::preprocess::{Crop, CubeConfig, CubeFrame, Preprocessor};
+use kinehand_data::preprocess::{Crop, CubeConfig, Preprocessor};
+use kinehand_data::readers::intrinsics_of;
 use kinehand_data::shards::{ShardSample, ShardWriter};
 use kinehand_data::Intrinsics;
 use kinehand_hand::shape::ground_truth_transforms;
@@ -41,25 +43,6 @@ pub struct SheetArgs {
     out: PathBuf,
 }
 
-#[derive(Clone, Copy, ValueEnum)]
-pub enum Camera {
-    Nyu,
-    Hands17,
-    Icvl,
-    Msra,
-}
-
-impl Camera {
-    fn intrinsics(self) -> Intrinsics {
-        match self {
-            Camera::Nyu => Intrinsics::NYU,
-            Camera::Hands17 => Intrinsics::HANDS17,
-            Camera::Icvl => Intrinsics::ICVL,
-            Camera::Msra => Intrinsics::MSRA,
-        }
-    }
-}
-
 #[derive(Args)]
 pub struct SynthArgs {
     /// Subject seed: subject k of seed S is always the same hand.
@@ -73,9 +56,9 @@ pub struct SynthArgs {
     /// subjects).
     #[arg(long, default_value_t = 0)]
     frame_seed: u64,
-    /// The sensor to simulate.
+    /// The sensor to simulate (that dataset's camera).
     #[arg(long, value_enum, default_value = "hands17")]
-    camera: Camera,
+    camera: Format,
     /// Add a wall and a body behind the hand.
     #[arg(long)]
     background: bool,
@@ -121,10 +104,7 @@ fn sheet(args: SheetArgs) -> Result<()> {
     let mut sheet = RgbImage::new(cols * n, rows * n);
     let mut localizer = Localizer::new(LocalizeConfig::default());
     let mut pre = Preprocessor::new(cube);
-    let mut crop = Crop {
-        geometry: CubeFrame::new(Vector3::new(0.0, 0.0, 500.0), cube)?,
-        image: Vec::new(),
-    };
+    let mut crop = Crop::new(cube);
     let grid = |crop: &Crop, p: &Vector3<f64>| {
         let g = crop.geometry.cube_to_grid(&crop.geometry.camera_to_cube(p));
         Vector2::new(g.x, g.y)
@@ -169,7 +149,7 @@ fn synth(args: SynthArgs) -> Result<()> {
     if args.subjects == 0 || args.frames_per_subject == 0 {
         bail!("--subjects and --frames-per-subject must be at least 1");
     }
-    let intrinsics = args.camera.intrinsics();
+    let intrinsics = intrinsics_of(args.camera.into());
     let mut config = SynthConfig::new(args.seed, intrinsics);
     if args.background {
         config = config.with_background();
@@ -254,10 +234,7 @@ impl Worker {
             frame: SynthFrame::empty(intrinsics),
             localizer: Localizer::new(LocalizeConfig::default()),
             pre: Preprocessor::new(cube),
-            crop: Crop {
-                geometry: CubeFrame::new(Vector3::new(0.0, 0.0, 500.0), cube)?,
-                image: Vec::new(),
-            },
+            crop: Crop::new(cube),
         })
     }
 

@@ -7,7 +7,7 @@ use clap::{Args, ValueEnum};
 use image::Rgb;
 use kinehand_data::localize::{LocalizeConfig, Localizer};
 use kinehand_data::picture::{crop_picture, depth_picture, draw_points, draw_skeleton};
-use kinehand_data::preprocess::{Crop, CubeConfig, CubeFrame, Preprocessor};
+use kinehand_data::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_data::readers::open_dataset;
 use kinehand_hand::joint_map::DatasetFormat;
 use nalgebra::{Vector2, Vector3};
@@ -57,10 +57,7 @@ pub fn run(args: ViewArgs) -> Result<()> {
             Locate::Labels => localizer.centre_from_joints(frame, &sample.points)?,
         };
         let mut pre = Preprocessor::new(CubeConfig::default());
-        let mut crop = Crop {
-            geometry: CubeFrame::new(com, CubeConfig::default())?,
-            image: Vec::new(),
-        };
+        let mut crop = Crop::new(CubeConfig::default());
         pre.run(frame, &com, &mut crop)?;
         println!("hand centre {:.1} {:.1} {:.1} mm", com.x, com.y, com.z);
         let s = f64::from(args.scale);
