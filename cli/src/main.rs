@@ -19,13 +19,15 @@ struct Cli {
 enum Command {
     /// Fit the hand model to a dataset's joint labels (inverse kinematics).
     Fit(commands::fit::FitArgs),
+    /// Evaluate predictions against labels: mean 3D error, per joint, within-D curve.
+    Score(commands::score::ScoreArgs),
     /// Hand-model demo: random hands through FKINE and back through IK.
     Demo(commands::demo::DemoArgs),
     /// Write the golden FKINE vectors both test suites read.
     Golden(commands::golden::GoldenArgs),
     /// A PNG of a frame or its pre-processed crop with the labels drawn on it.
     View(commands::view::ViewArgs),
-    /// Training sets: synthetic subjects as pre-processed `.npy` shards.
+    /// Training sets as pre-processed `.npy` shards: synthetic subjects, or a real dataset.
     #[command(subcommand)]
     Data(commands::data::DataCommand),
 }
@@ -33,6 +35,7 @@ enum Command {
 fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Fit(a) => commands::fit::run(a),
+        Command::Score(a) => commands::score::run(a),
         Command::Demo(a) => commands::demo::run(a),
         Command::Golden(a) => commands::golden::run(a),
         Command::View(a) => commands::view::run(a),

@@ -253,8 +253,11 @@ fn data_synth_writes_shards_deterministically() {
     // Subjects are fixed by the seed: the same shape (Λ[6..36]) whatever the frame seed.
     let sa = kinehand_data::shards::read_shard(&a, 0).unwrap();
     let sc = kinehand_data::shards::read_shard(&c, 0).unwrap();
-    assert_eq!(sa[0].subject, 0);
-    assert_eq!(sc[0].subject, 0);
+    // Subject ids are seed·1000 + k: subject 0 of seed 3; the last shard holds subject 1.
+    assert_eq!(sa[0].subject, 3000);
+    assert_eq!(sc[0].subject, 3000);
+    let last = kinehand_data::shards::read_shard(&a, 2).unwrap();
+    assert_eq!(last.last().unwrap().subject, 3001);
     let (pa, pc) = (sa[0].params.unwrap(), sc[0].params.unwrap());
     assert_eq!(pa[6..36], pc[6..36]);
     assert_ne!(pa[36..61], pc[36..61]);

@@ -1195,7 +1195,15 @@ impl Renderer {
             let n = self.options.forearm_segments;
             let r0 = dims.forearm_wrist_radius_mm;
             let start = w + dir * (0.5 * r0);
-            let end = w + dir * dims.forearm_length_mm.max(0.5 * r0);
+            // A forearm pointing at the camera is cut where its surface would reach
+            // FOREARM_NEAREST_MM: uncut, it can pass the camera and cover the whole image
+            // (the elbow of a real arm bends away first).
+            let mut length = dims.forearm_length_mm.max(0.5 * r0);
+            let nearest = FOREARM_NEAREST_MM + dims.forearm_radius_mm;
+            if dir.z < 0.0 && w.z + dir.z * length < nearest {
+                length = ((w.z - nearest) / -dir.z).max(0.5 * r0);
+            }
+            let end = w + dir * length;
             for s in 0..n {
                 let t0 = s as f64 / n as f64;
                 let t1 = (s + 1) as f64 / n as f64;
@@ -1316,6 +1324,9 @@ impl Renderer {
         img.update_roi();
     }
 }
+
+/// The nearest the rendered forearm's surface comes to the camera (depth, mm).
+pub const FOREARM_NEAREST_MM: f64 = 120.0;
 
 /// The pixel a camera point projects to (rounded), if inside the image and in front.
 pub fn project_to_pixel(k: &Intrinsics, p: &Vector3<f64>) -> Option<(usize, usize)> {

@@ -582,3 +582,33 @@ fn speed_report() {
         n / 4,
     );
 }
+
+/// Regression: an egocentric forearm pointing at the camera once passed it and covered the
+/// whole image at the near clip (frame 2413 of seed 1, subject 0: no hand pixel survived the
+/// sensor's minimum range). The forearm is now cut short of the camera.
+#[test]
+fn a_forearm_pointing_at_the_camera_does_not_cover_the_hand() {
+    let mut s = Synthesizer::new(SynthConfig::new(1, Intrinsics::HANDS17)).unwrap();
+    let f = s.synth_frame(0, 0, 2413).unwrap();
+    let nearest = s
+        .renderer()
+        .image()
+        .depth_mm()
+        .iter()
+        .copied()
+        .filter(|&z| z > 0.0)
+        .fold(f32::INFINITY, f32::min);
+    assert!(
+        f64::from(nearest) >= kinehand_synth::render::FOREARM_NEAREST_MM,
+        "nearest rendered depth {nearest} mm"
+    );
+    // The middle finger's MCP is measured (not dropped or occluded by the arm).
+    let k = Intrinsics::HANDS17;
+    let mmcp = f.joints[Joint::MMCP.index()];
+    let (u, v) = project_to_pixel(&k, &mmcp).expect("MMCP inside the image");
+    let window = (v.saturating_sub(3)..=v + 3)
+        .flat_map(|y| (u.saturating_sub(3)..=u + 3).map(move |x| (x, y)))
+        .filter(|&(x, y)| f.frame.pixels[y * k.width as usize + x] != 0)
+        .count();
+    assert!(window > 0, "no measured pixel near the MMCP");
+}

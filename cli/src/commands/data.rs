@@ -2,7 +2,8 @@
 //!
 //! `synth` renders synthetic subjects (subject k of seed S is the same hand in every call;
 //! the frame seed varies poses, views and noise) and runs every frame through the same
-//! localization and pre-processing the service uses.
+//! localization and pre-processing the service uses. `prepare` does the same for a real
+//! dataset's frames, with Λ fitted to its labels (see [`super::prepare`]).
 
 use super::Format;
 use anyhow::{bail, Context, Result};
@@ -25,6 +26,9 @@ use std::time::Instant;
 pub enum DataCommand {
     /// Render synthetic subjects into pre-processed shards.
     Synth(SynthArgs),
+    /// Pre-process a real dataset (NYU, ICVL, MSRA, HANDS 2017) into shards, Λ fitted to its
+    /// labels.
+    Prepare(super::prepare::PrepareArgs),
     /// A contact sheet: the real NYU frame 1 crop next to synthetic crops, skeletons drawn.
     Sheet(SheetArgs),
 }
@@ -45,9 +49,11 @@ pub struct SheetArgs {
 
 #[derive(Args)]
 pub struct SynthArgs {
-    /// Subject seed: subject k of seed S is always the same hand.
+    /// Subject seed: subject k of seed S is always the same hand (stored subject id
+    /// S·1000 + k, so ids of different seeds never collide).
     #[arg(long)]
     seed: u64,
+    /// Subjects of this seed, at most 1000.
     #[arg(long)]
     subjects: u32,
     #[arg(long)]
@@ -88,6 +94,7 @@ struct SynthManifest {
 pub fn run(command: DataCommand) -> Result<()> {
     match command {
         DataCommand::Synth(a) => synth(a),
+        DataCommand::Prepare(a) => super::prepare::run(a),
         DataCommand::Sheet(a) => sheet(a),
     }
 }
@@ -145,9 +152,17 @@ fn sheet(args: SheetArgs) -> Result<()> {
     Ok(())
 }
 
+/// Subject ids in synthetic shards are `seed · SUBJECTS_PER_SEED + k`: unique across seeds, so
+/// seen/unseen splits can be decided from the ids alone.
+pub const SUBJECTS_PER_SEED: u32 = 1000;
+const MAX_SEED: u64 = (i32::MAX as u64) / SUBJECTS_PER_SEED as u64 - 1;
+
 fn synth(args: SynthArgs) -> Result<()> {
     if args.subjects == 0 || args.frames_per_subject == 0 {
         bail!("--subjects and --frames-per-subject must be at least 1");
+    }
+    if args.subjects > SUBJECTS_PER_SEED || args.seed > MAX_SEED {
+        bail!("--subjects must be at most {SUBJECTS_PER_SEED} and --seed at most {MAX_SEED} (subject ids are seed·1000 + k in an i32)");
     }
     let intrinsics = intrinsics_of(args.camera.into());
     let mut config = SynthConfig::new(args.seed, intrinsics);
@@ -180,7 +195,8 @@ fn synth(args: SynthArgs) -> Result<()> {
                     let w = w.as_mut().map_err(|e| anyhow::anyhow!("{e}"))?;
                     let subject = (i / args.frames_per_subject) as u32;
                     let index = i % args.frames_per_subject;
-                    w.sample(subject, args.frame_seed, index, reference)
+                    let id = (args.seed * u64::from(SUBJECTS_PER_SEED) + u64::from(subject)) as i32;
+                    w.sample(subject, id, args.frame_seed, index, reference)
                 },
             )
             .collect::<Result<Vec<_>>>()?;
@@ -241,6 +257,7 @@ impl Worker {
     fn sample(
         &mut self,
         subject: u32,
+        subject_id: i32,
         frame_seed: u64,
         index: u64,
         reference: f64,
@@ -249,7 +266,12 @@ impl Worker {
             .synth_frame_into(subject, frame_seed, index, &mut self.frame)?;
         let f = &self.frame;
         // The training-time centre: from the labels, as the paper does.
-        let com = self.localizer.centre_from_joints(&f.frame, &f.joints)?;
+        let com = self
+            .localizer
+            .centre_from_joints(&f.frame, &f.joints)
+            .with_context(|| {
+                format!("subject {subject}, frame seed {frame_seed}, frame {index}")
+            })?;
         self.pre.run(&f.frame, &com, &mut self.crop)?;
         let geo = &self.crop.geometry;
         let joints_cube = f.joints.map(|j| geo.camera_to_cube(&j));
@@ -260,7 +282,7 @@ impl Worker {
             joints_cube: joints_cube.map(|j| [j.x as f32, j.y as f32, j.z as f32]),
             com: [com.x as f32, com.y as f32, com.z as f32],
             r_cam: [0, 1, 2].map(|i| [0, 1, 2].map(|j| r[(i, j)] as f32)),
-            subject: subject as i32,
+            subject: subject_id,
             t: [gt.t_mm.x as f32, gt.t_mm.y as f32, gt.t_mm.z as f32],
             alpha_z: gt.alpha_z_rad as f32,
             scale: gt.scale as f32,

@@ -2,6 +2,8 @@ pub mod data;
 pub mod demo;
 pub mod fit;
 pub mod golden;
+pub mod prepare;
+pub mod score;
 pub mod view;
 
 use clap::ValueEnum;

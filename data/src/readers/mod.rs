@@ -7,6 +7,8 @@
 //! frame's name. Labels are read when the dataset is opened; images are read lazily, one per
 //! [`DatasetReader::frame`](crate::readers::DatasetReader::frame) call, so a folder may hold only some of the images (a missing one
 //! is an error naming the paths tried, never a panic).
+//! [`open_dataset_with_labels`](crate::readers::open_dataset_with_labels) does the same with a
+//! label file given apart from the folder.
 //!
 //! | format | `root` | labels | images | pixels |
 //! |---|---|---|---|---|
@@ -198,6 +200,33 @@ pub fn open_dataset(format: DatasetFormat, root: &Path) -> Result<Box<dyn Datase
         DatasetFormat::Icvl => Box::new(PngReader::open_icvl(root)?),
         DatasetFormat::Msra => Box::new(MsraReader::open(root)?),
         DatasetFormat::Hands17 => Box::new(PngReader::open_hands17(root)?),
+    })
+}
+
+/// Opens a dataset with a label file given apart from its folder: the images (and NYU's
+/// `test_list.txt`, MSRA's `*_depth.bin`) are looked up in `root` as by [`open_dataset`], the
+/// labels read from `labels` instead of the file that `root` would give.
+pub fn open_dataset_with_labels(
+    format: DatasetFormat,
+    root: &Path,
+    labels: &Path,
+) -> Result<Box<dyn DatasetReader>> {
+    let (labels, root) = (labels.to_path_buf(), root.to_path_buf());
+    Ok(match format {
+        DatasetFormat::Nyu => Box::new(PngReader::nyu_from(labels, root)?),
+        DatasetFormat::Icvl => Box::new(PngReader::named_from(
+            format,
+            labels,
+            root,
+            png::ICVL_IMAGE_DIR,
+        )?),
+        DatasetFormat::Msra => Box::new(MsraReader::from_files(labels, root)?),
+        DatasetFormat::Hands17 => Box::new(PngReader::named_from(
+            format,
+            labels,
+            root,
+            png::HANDS17_IMAGE_DIR,
+        )?),
     })
 }
 

@@ -129,6 +129,11 @@ impl MsraReader {
     /// folder must equal the frame count of `joint.txt`.
     pub fn open(root: &Path) -> Result<Self> {
         let (label_path, root) = find_label_file(DatasetFormat::Msra, root, &["joint.txt"])?;
+        Self::from_files(label_path, root)
+    }
+
+    /// A sequence from a given label file, with the `*_depth.bin` frames in `root`.
+    pub(super) fn from_files(label_path: PathBuf, root: PathBuf) -> Result<Self> {
         let labels = read_labels(DatasetFormat::Msra, &label_path)?;
         let io = |source| ReadError::Io {
             path: root.clone(),

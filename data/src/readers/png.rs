@@ -19,6 +19,10 @@ pub enum PngDepth {
     Gray16,
 }
 
+/// The sub-folders searched after the root: ICVL's and HANDS 2017's.
+pub(super) const ICVL_IMAGE_DIR: &str = "Depth";
+pub(super) const HANDS17_IMAGE_DIR: &str = "images";
+
 /// A PNG dataset: NYU, ICVL or HANDS 2017.
 #[derive(Debug, Clone)]
 pub struct PngReader {
@@ -36,6 +40,11 @@ impl PngReader {
     pub fn open_nyu(root: &Path) -> Result<Self> {
         let (label_path, root) =
             find_label_file(DatasetFormat::Nyu, root, &["test_labels_uvd.txt"])?;
+        Self::nyu_from(label_path, root)
+    }
+
+    /// NYU from a given label file, with `root/test_list.txt` and the images under `root`.
+    pub(super) fn nyu_from(label_path: PathBuf, root: PathBuf) -> Result<Self> {
         let labels = read_labels(DatasetFormat::Nyu, &label_path)?;
         let list_path = root.join("test_list.txt");
         let text = std::fs::read_to_string(&list_path).map_err(|source| ReadError::Io {
@@ -73,7 +82,7 @@ impl PngReader {
             DatasetFormat::Icvl,
             root,
             &["labels.txt", "test.txt"],
-            "Depth",
+            ICVL_IMAGE_DIR,
         )
     }
 
@@ -84,7 +93,7 @@ impl PngReader {
             DatasetFormat::Hands17,
             root,
             &["Training_Annotation.txt"],
-            "images",
+            HANDS17_IMAGE_DIR,
         )
     }
 
@@ -95,6 +104,16 @@ impl PngReader {
         image_dir: &str,
     ) -> Result<Self> {
         let (label_path, root) = find_label_file(format, root, label_names)?;
+        Self::named_from(format, label_path, root, image_dir)
+    }
+
+    /// ICVL or HANDS 2017 from a given label file, images under `root`, then `root/image_dir`.
+    pub(super) fn named_from(
+        format: DatasetFormat,
+        label_path: PathBuf,
+        root: PathBuf,
+        image_dir: &str,
+    ) -> Result<Self> {
         let labels = read_labels(format, &label_path)?;
         if labels.images.len() != labels.frames() {
             return Err(ReadError::MissingNames {

@@ -1,0 +1,198 @@
+//! `manifest.json` of an exported model (training/kinehand_training/train.py writes it).
+
+use crate::{EstimatorError, Result, INPUT_PX};
+use kinehand_data::preprocess::CubeConfig;
+use kinehand_hand::params::LAYOUT_VERSION;
+use serde::{Deserialize, Serialize};
+use std::path::Path;
+
+/// What `format` says in every manifest this code reads.
+pub const FORMAT: &str = "kinehand-cascade";
+/// The manifest / module contract version this code implements.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// What the ParamNet regresses (paper Sec. V-A).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Kind {
+    /// 21 joints directly (63 outputs), no kinematic layer.
+    Direct,
+    /// Pose only; the shape is fixed to the training mean.
+    Fixed,
+    /// All 61 hand parameters: shape regressed per frame.
+    Variable,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Net {
+    Cnn,
+    Resnet,
+}
+
+/// One appearance-normalization stage.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Stage {
+    Box,
+    Rot,
+    Scale,
+}
+
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Variant {
+    pub kind: Kind,
+    pub net: Net,
+    pub stages: Vec<Stage>,
+}
+
+impl Variant {
+    pub fn has(&self, s: Stage) -> bool {
+        self.stages.contains(&s)
+    }
+
+    /// "Variable Hand CNN with Box+Rot+ScaleNet", as the paper's tables name them.
+    pub fn title(&self) -> String {
+        let kind = match self.kind {
+            Kind::Direct => "Direct",
+            Kind::Fixed => "Fixed Hand",
+            Kind::Variable => "Variable Hand",
+        };
+        let net = match self.net {
+            Net::Cnn => "CNN",
+            Net::Resnet => "ResNet",
+        };
+        if self.stages.is_empty() {
+            return format!("{kind} {net}");
+        }
+        let names: Vec<&str> = self
+            .stages
+            .iter()
+            .map(|s| match s {
+                Stage::Box => "Box",
+                Stage::Rot => "Rot",
+                Stage::Scale => "Scale",
+            })
+            .collect();
+        format!("{kind} {net} with {}Net", names.join("+"))
+    }
+}
+
+/// The parts of the manifest the Rust side uses; the rest (training record) is kept as JSON.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    pub format: String,
+    pub format_version: u32,
+    pub layout_version: u32,
+    pub name: String,
+    pub variant: Variant,
+    pub input_px: usize,
+    pub cube_edge_mm: f64,
+    pub crop_px: usize,
+    pub window_mm: f64,
+    pub outputs: String,
+    pub output_size: usize,
+    pub mean_bone_sum_mm: f64,
+    pub mean_shape: Vec<f64>,
+    pub training: serde_json::Value,
+    #[serde(default)]
+    pub export: serde_json::Value,
+    /// The TorchScript file, from `export.file` (default `cascade.pt`).
+    #[serde(skip)]
+    pub file: String,
+}
+
+impl Manifest {
+    /// Read and check `dir/manifest.json`.
+    pub fn read(dir: &Path) -> Result<Manifest> {
+        let path = dir.join("manifest.json");
+        let text = std::fs::read_to_string(&path).map_err(|source| EstimatorError::Missing {
+            path: path.clone(),
+            source,
+        })?;
+        let mut m: Manifest =
+            serde_json::from_str(&text).map_err(|e| EstimatorError::Manifest {
+                path: path.clone(),
+                reason: e.to_string(),
+            })?;
+        m.file = m
+            .export
+            .get("file")
+            .and_then(|f| f.as_str())
+            .unwrap_or("cascade.pt")
+            .to_string();
+        m.check(&path)?;
+        Ok(m)
+    }
+
+    fn check(&self, path: &Path) -> Result<()> {
+        let mismatch = |what: &'static str, found: String, expected: String| {
+            Err(EstimatorError::Mismatch {
+                path: path.to_path_buf(),
+                what,
+                found,
+                expected,
+            })
+        };
+        if self.format != FORMAT {
+            return mismatch("format", self.format.clone(), FORMAT.into());
+        }
+        if self.format_version != FORMAT_VERSION {
+            return mismatch(
+                "format_version",
+                self.format_version.to_string(),
+                FORMAT_VERSION.to_string(),
+            );
+        }
+        if self.layout_version != LAYOUT_VERSION {
+            return mismatch(
+                "layout_version (Λ layout)",
+                self.layout_version.to_string(),
+                LAYOUT_VERSION.to_string(),
+            );
+        }
+        if self.input_px != INPUT_PX {
+            return mismatch("input_px", self.input_px.to_string(), INPUT_PX.to_string());
+        }
+        let cube = CubeConfig::default();
+        if self.cube_edge_mm != cube.edge_mm {
+            return mismatch(
+                "cube_edge_mm (pre-processing)",
+                self.cube_edge_mm.to_string(),
+                cube.edge_mm.to_string(),
+            );
+        }
+        let want = match self.variant.kind {
+            Kind::Direct => (63, "joints"),
+            Kind::Fixed | Kind::Variable => (61, "params"),
+        };
+        if self.output_size != want.0 || self.outputs != want.1 {
+            return mismatch(
+                "outputs",
+                format!("{} × {}", self.output_size, self.outputs),
+                format!("{} × {}", want.0, want.1),
+            );
+        }
+        if !(self.mean_bone_sum_mm.is_finite() && self.mean_bone_sum_mm > 0.0) {
+            return Err(EstimatorError::Manifest {
+                path: path.to_path_buf(),
+                reason: format!("mean_bone_sum_mm {} is not > 0", self.mean_bone_sum_mm),
+            });
+        }
+        Ok(())
+    }
+
+    /// The subject ids the model was trained on (`training.subjects`), for seen/unseen splits.
+    pub fn training_subjects(&self) -> Vec<i32> {
+        self.training
+            .get("subjects")
+            .and_then(|s| s.as_array())
+            .map(|a| {
+                a.iter()
+                    .filter_map(|v| v.as_i64())
+                    .map(|v| v as i32)
+                    .collect()
+            })
+            .unwrap_or_default()
+    }
+}

@@ -1,0 +1,228 @@
+//! The estimator against the Python side: an untrained cascade exported the way training
+//! exports one, run through tch, must give the joints the eager PyTorch model gives (FKINE
+//! twin and back-transform in Python, FKINE and back-transform in Rust); and every way a model
+//! folder can be wrong fails at load with its own error.
+
+use kinehand_data::preprocess::{CubeConfig, CubeFrame};
+use kinehand_estimator::{Estimate, Estimator, EstimatorError, EstimatorOptions, Kind, INPUT_LEN};
+use kinehand_hand::fkine::HandModel;
+use nalgebra::Vector3;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn python() -> PathBuf {
+    let venv = workspace_root().join(".venv/bin/python");
+    if venv.exists() {
+        venv
+    } else {
+        PathBuf::from("python3")
+    }
+}
+
+/// Export an untrained model of `kind` with `stages` into `dir`.
+fn export(dir: &Path, kind: &str, stages: &str) {
+    let status = Command::new(python())
+        .args(["-m", "kinehand_training.export_test_model", "--out"])
+        .arg(dir)
+        .args(["--kind", kind, "--stages", stages])
+        .current_dir(workspace_root().join("training"))
+        .status()
+        .expect("run the project's python (scripts/env.sh makes .venv)");
+    assert!(status.success(), "export failed");
+}
+
+struct Reference {
+    images: Vec<f32>,
+    batch: usize,
+    t: Vec<f64>,
+    alpha: Vec<f64>,
+    s: Vec<f64>,
+    joints_cube: Vec<f64>,
+}
+
+fn reference(dir: &Path) -> Reference {
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("reference.json")).unwrap()).unwrap();
+    let f = |k: &str| -> Vec<f64> {
+        v[k].as_array()
+            .unwrap()
+            .iter()
+            .map(|x| x.as_f64().unwrap())
+            .collect()
+    };
+    Reference {
+        images: f("images").into_iter().map(|x| x as f32).collect(),
+        batch: v["batch"].as_u64().unwrap() as usize,
+        t: f("t"),
+        alpha: f("alpha"),
+        s: f("s"),
+        joints_cube: f("joints_cube"),
+    }
+}
+
+fn frames(n: usize) -> Vec<CubeFrame> {
+    (0..n)
+        .map(|i| {
+            CubeFrame::new(
+                Vector3::new(-40.0 + 20.0 * i as f64, 30.0, 450.0 + 50.0 * i as f64),
+                CubeConfig::default(),
+            )
+            .unwrap()
+        })
+        .collect()
+}
+
+fn run_against_python(kind: &str, stages: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    export(dir.path(), kind, stages);
+    let r = reference(dir.path());
+    let mut est = Estimator::load(dir.path(), EstimatorOptions::default()).unwrap();
+    let frames = frames(r.batch);
+    let mut out = vec![Estimate::default(); r.batch];
+    est.estimate(&r.images, &frames, &mut out).unwrap();
+    let model = HandModel::default();
+    let mut worst: f64 = 0.0;
+    for (b, e) in out.iter().enumerate() {
+        assert!((e.t_mm.x - r.t[3 * b]).abs() < 1e-3, "t");
+        assert!((e.t_mm.z - r.t[3 * b + 2]).abs() < 1e-3, "t");
+        assert!((e.alpha_z_rad - r.alpha[b]).abs() < 1e-5, "alpha");
+        assert!((e.scale - r.s[b]).abs() < 1e-5, "s");
+        for (j, p) in e.joints_cube_mm.iter().enumerate() {
+            assert!(p.iter().all(|v| v.is_finite()));
+            for c in 0..3 {
+                worst = worst.max((p[c] - r.joints_cube[b * 63 + 3 * j + c]).abs());
+            }
+        }
+        // Camera joints are the cube joints through the frame's inverse.
+        for (c, k) in e.joints_camera_mm.iter().zip(&e.joints_cube_mm) {
+            assert!((frames[b].camera_to_cube(c) - k).norm() < 1e-9);
+        }
+        match est.manifest().variant.kind {
+            Kind::Direct => assert!(e.params_camera.is_none()),
+            _ => {
+                // Λ in the camera frame reproduces the camera-frame joints through FKINE.
+                let p = e.params_camera.unwrap();
+                for (a, b) in model.fkine(&p).iter().zip(&e.joints_camera_mm) {
+                    assert!((a - b).norm() < 1e-6, "{a} vs {b}");
+                }
+            }
+        }
+    }
+    // float32 in libtorch vs float64 here over ~200 mm chains
+    assert!(
+        worst < 0.05,
+        "{kind} {stages}: worst joint deviation {worst} mm"
+    );
+}
+
+#[test]
+fn variable_hand_cascade_matches_the_eager_python_model() {
+    run_against_python("variable", "box,rot,scale");
+}
+
+#[test]
+fn fixed_hand_without_cascade_matches_the_eager_python_model() {
+    run_against_python("fixed", "none");
+}
+
+#[test]
+fn direct_with_box_matches_the_eager_python_model() {
+    run_against_python("direct", "box");
+}
+
+#[test]
+fn broken_model_folders_fail_at_load_with_their_own_error() {
+    let dir = tempfile::tempdir().unwrap();
+    // Nothing there.
+    let err = Estimator::load(dir.path().join("nope"), EstimatorOptions::default()).unwrap_err();
+    assert!(matches!(err, EstimatorError::Missing { .. }), "{err}");
+    assert!(err.to_string().contains("no model at"), "{err}");
+
+    let good = dir.path().join("good");
+    export(&good, "variable", "box,rot,scale");
+    let manifest = std::fs::read_to_string(good.join("manifest.json")).unwrap();
+    let copy = |name: &str, manifest: &str, module: Option<&[u8]>| -> PathBuf {
+        let d = dir.path().join(name);
+        std::fs::create_dir_all(&d).unwrap();
+        std::fs::write(d.join("manifest.json"), manifest).unwrap();
+        match module {
+            Some(bytes) => std::fs::write(d.join("cascade.pt"), bytes).unwrap(),
+            None => {
+                std::fs::copy(good.join("cascade.pt"), d.join("cascade.pt")).unwrap();
+            }
+        }
+        d
+    };
+    let load = |d: &Path| Estimator::load(d, EstimatorOptions::default()).unwrap_err();
+
+    // A corrupt module.
+    let err = load(&copy(
+        "corrupt",
+        &manifest,
+        Some(b"not a torchscript archive"),
+    ));
+    assert!(matches!(err, EstimatorError::Load { .. }), "{err}");
+    // The manifest but no module.
+    let d = dir.path().join("no-module");
+    std::fs::create_dir_all(&d).unwrap();
+    std::fs::write(d.join("manifest.json"), &manifest).unwrap();
+    assert!(matches!(load(&d), EstimatorError::Missing { .. }));
+    // Not JSON.
+    let err = load(&copy("garbage", "{ not json", None));
+    assert!(matches!(err, EstimatorError::Manifest { .. }), "{err}");
+    // Another Λ layout.
+    let err = load(&copy(
+        "layout",
+        &manifest.replace("\"layout_version\": 1", "\"layout_version\": 2"),
+        None,
+    ));
+    assert!(
+        matches!(err, EstimatorError::Mismatch { what, .. } if what.starts_with("layout_version")),
+        "{err}"
+    );
+    // Another pre-processing cube.
+    let err = load(&copy(
+        "cube",
+        &manifest.replace("\"cube_edge_mm\": 300.0", "\"cube_edge_mm\": 250.0"),
+        None,
+    ));
+    assert!(matches!(err, EstimatorError::Mismatch { .. }), "{err}");
+    // The manifest says Direct (63 joints) but the module returns 61 values: the warm-up
+    // catches it.
+    let lie = manifest
+        .replace("\"kind\": \"variable\"", "\"kind\": \"direct\"")
+        .replace("\"outputs\": \"params\"", "\"outputs\": \"joints\"")
+        .replace("\"output_size\": 61", "\"output_size\": 63");
+    let err = load(&copy("lie", &lie, None));
+    assert!(matches!(err, EstimatorError::BadOutput(_)), "{err}");
+    assert!(err.to_string().contains("expected 8 × 63"), "{err}");
+}
+
+#[test]
+fn a_batch_of_the_wrong_size_is_an_error_not_a_panic() {
+    let dir = tempfile::tempdir().unwrap();
+    export(dir.path(), "variable", "none");
+    let mut est = Estimator::load(dir.path(), EstimatorOptions::default()).unwrap();
+    let frames = frames(2);
+    let mut out = vec![Estimate::default(); 2];
+    let err = est
+        .estimate(&vec![1.0; INPUT_LEN + 5], &frames, &mut out)
+        .unwrap_err();
+    assert!(matches!(err, EstimatorError::BatchShape { .. }), "{err}");
+    let err = est
+        .estimate(&vec![1.0; 2 * INPUT_LEN], &frames, &mut out[..1])
+        .unwrap_err();
+    assert!(matches!(err, EstimatorError::OutputSlots { .. }), "{err}");
+    // NaN pixels propagate to non-finite outputs, which are reported, not returned.
+    let err = est
+        .estimate(&vec![f32::NAN; 2 * INPUT_LEN], &frames, &mut out)
+        .unwrap_err();
+    assert!(matches!(err, EstimatorError::BadOutput(_)), "{err}");
+    // The estimator still works afterwards.
+    est.estimate(&vec![1.0; 2 * INPUT_LEN], &frames, &mut out)
+        .unwrap();
+}

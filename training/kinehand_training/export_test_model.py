@@ -1,0 +1,94 @@
+"""An untrained cascade (seeded random weights) exported exactly as training exports one, with
+a reference file of inputs and the eager model's outputs, for the Rust estimator's tests.
+
+    python -m kinehand_training.export_test_model --out DIR [--kind K] [--stages box,rot,scale]
+
+Writes DIR/cascade.pt, DIR/manifest.json and DIR/reference.json: `images` (B, 176, 176),
+`out`, `t`, `alpha`, `s` as the eager module returns them, and `joints_cube` (B, 21, 3):
+FKINE (Python twin) and the back-transform, the cube-frame joints the Rust side must match.
+"""
+
+import argparse
+import json
+from pathlib import Path
+
+import torch
+
+from . import geometry as g
+from .cascade import Cascade, Joints
+from .export import export_cascade
+from .fkine import LAYOUT_VERSION, typical_adult_shape
+from .train import FORMAT, FORMAT_VERSION, parse_stages, variant_name
+
+
+def test_images(batch: int, seed: int) -> torch.Tensor:
+    """Blobs of depth on a +1 background: inputs in the value range the cascade sees."""
+    gen = torch.Generator().manual_seed(seed)
+    n = g.INPUT_PX
+    c = (torch.arange(n, dtype=torch.float32) + 0.5) / n * 2.0 - 1.0
+    y, x = torch.meshgrid(c, c, indexing="ij")
+    images = torch.ones(batch, n, n)
+    for b in range(batch):
+        for _ in range(6):
+            cx, cy = (torch.rand(2, generator=gen) - 0.5) * 0.8
+            r = 0.1 + 0.2 * torch.rand(1, generator=gen)
+            z = (torch.rand(1, generator=gen) - 0.5) * 0.6
+            d2 = ((x - cx) ** 2 + (y - cy) ** 2) / r**2
+            surface = z - 0.3 * r * torch.sqrt(torch.clamp(1.0 - d2, min=0.0))
+            inside = d2 < 1.0
+            images[b] = torch.where(inside & (surface < images[b]), surface, images[b])
+    return images
+
+
+def main(argv: list[str] | None = None) -> None:
+    p = argparse.ArgumentParser(description=__doc__)
+    p.add_argument("--out", required=True)
+    p.add_argument("--kind", default="variable", choices=("variable", "fixed", "direct"))
+    p.add_argument("--stages", type=parse_stages, default=("box", "rot", "scale"))
+    p.add_argument("--seed", type=int, default=7)
+    p.add_argument("--batch", type=int, default=4)
+    args = p.parse_args(argv)
+    torch.manual_seed(args.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    mean_shape = torch.tensor(typical_adult_shape())
+    model = Cascade(args.kind, "cnn", args.stages, mean_shape).eval()
+    # small random weights at the output, so the untrained cascade stays in a sane range
+    with torch.no_grad():
+        for net in (model.box, model.rot, model.scale, model.param):
+            net.head[-1].weight.mul_(0.05)
+    images = test_images(args.batch, args.seed)
+    manifest = {
+        "format": FORMAT,
+        "format_version": FORMAT_VERSION,
+        "layout_version": LAYOUT_VERSION,
+        "name": variant_name(args.kind, "cnn", args.stages),
+        "variant": {"kind": args.kind, "net": "cnn", "stages": list(args.stages)},
+        "input_px": g.INPUT_PX,
+        "cube_edge_mm": g.CUBE_EDGE_MM,
+        "crop_px": 64,
+        "window_mm": g.WINDOW_MM,
+        "outputs": "joints" if args.kind == "direct" else "params",
+        "output_size": 63 if args.kind == "direct" else 61,
+        "mean_bone_sum_mm": 1000.0,
+        "mean_shape": [float(v) for v in mean_shape],
+        "training": {"untrained": True, "seed": args.seed, "subjects": []},
+    }
+    export_cascade(model, manifest, out, images)
+    with torch.no_grad():
+        o, t, alpha, s = model(images)
+        joints = g.from_normalized(Joints(args.kind)(o), t, alpha, s)
+    ref = {
+        "images": images.flatten().tolist(),
+        "batch": args.batch,
+        "out": o.flatten().tolist(),
+        "t": t.flatten().tolist(),
+        "alpha": alpha.tolist(),
+        "s": s.tolist(),
+        "joints_cube": joints.flatten().tolist(),
+    }
+    (out / "reference.json").write_text(json.dumps(ref))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,138 @@
+"""The networks (paper Sec. IV-D, Fig. 4; SPEC §5).
+
+- `BasicCNN`: the small DeepPrior-style network of Box-, Rot-, ScaleNet and the CNN ParamNet:
+  three convolutions with max pooling, two fully connected layers, a linear output; ReLU
+  units, weights U(-2/√m, 2/√m) with m the layer's fan-in (the paper's initialization),
+  biases 0. The sizes are set for this project's CPU budget (SPEC §8: the whole cascade at
+  800+ frames/s on two cores): C8 5×5, P2, C8 3×3, P2, C8 3×3, P2, FC 512, FC 512, OUT.
+- `ResNetParamNet`: ResNet-50-style bottleneck modules adapted to the small depth input,
+  He-normal initialization.
+"""
+
+import math
+
+import torch
+from torch import Tensor, nn
+
+
+def paper_uniform_(module: nn.Module) -> None:
+    """Weights U(-2/√m, 2/√m) (m: fan-in), biases 0, for every conv and linear layer."""
+    for m in module.modules():
+        if isinstance(m, nn.Conv2d | nn.Linear):
+            fan_in = m.weight[0].numel()
+            bound = 2.0 / math.sqrt(fan_in)
+            nn.init.uniform_(m.weight, -bound, bound)
+            if m.bias is not None:
+                nn.init.zeros_(m.bias)
+
+
+class MaxPool2(nn.Module):
+    """2×2 max pooling, stride 2, odd sizes rounded down (as nn.MaxPool2d(2)), as two
+    element-wise maxima of strided views: on CPU several times faster than max_pool2d, which
+    computes indices even without gradients, and than a reshaped amax."""
+
+    def forward(self, x: Tensor) -> Tensor:
+        h2, w2 = x.size(2) // 2, x.size(3) // 2
+        cols = torch.maximum(x[:, :, : 2 * h2, 0 : 2 * w2 : 2], x[:, :, : 2 * h2, 1 : 2 * w2 : 2])
+        return torch.maximum(cols[:, :, 0::2], cols[:, :, 1::2])
+
+
+class BasicCNN(nn.Module):
+    """(B, 1, n, n) -> (B, outputs)."""
+
+    def __init__(
+        self,
+        size: int,
+        outputs: int,
+        channels: tuple[int, int, int] = (8, 8, 8),
+        fc: int = 512,
+    ):
+        super().__init__()
+        if size < 8:
+            raise ValueError(f"input size {size} must be at least 8")
+        c1, c2, c3 = channels
+        side = size // 2 // 2 // 2  # three 2×2 poolings, rounding down
+        self.features = nn.Sequential(
+            nn.Conv2d(1, c1, 5, padding=2),
+            nn.ReLU(),
+            MaxPool2(),
+            nn.Conv2d(c1, c2, 3, padding=1),
+            nn.ReLU(),
+            MaxPool2(),
+            nn.Conv2d(c2, c3, 3, padding=1),
+            nn.ReLU(),
+            MaxPool2(),
+            nn.Flatten(),
+        )
+        self.head = nn.Sequential(
+            nn.Linear(c3 * side * side, fc),
+            nn.ReLU(),
+            nn.Linear(fc, fc),
+            nn.ReLU(),
+            nn.Linear(fc, outputs),
+        )
+        paper_uniform_(self)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.head(self.features(x))
+
+
+class Bottleneck(nn.Module):
+    """1×1 reduce, k×k, 1×1 expand (×4), identity or projected shortcut."""
+
+    def __init__(self, cin: int, width: int, stride: int, kernel: int = 3):
+        super().__init__()
+        cout = 4 * width
+        self.body = nn.Sequential(
+            nn.Conv2d(cin, width, 1, bias=False),
+            nn.BatchNorm2d(width),
+            nn.ReLU(),
+            nn.Conv2d(width, width, kernel, stride=stride, padding=kernel // 2, bias=False),
+            nn.BatchNorm2d(width),
+            nn.ReLU(),
+            nn.Conv2d(width, cout, 1, bias=False),
+            nn.BatchNorm2d(cout),
+        )
+        if stride != 1 or cin != cout:
+            self.shortcut: nn.Module = nn.Sequential(
+                nn.Conv2d(cin, cout, 1, stride=stride, bias=False), nn.BatchNorm2d(cout)
+            )
+        else:
+            self.shortcut = nn.Identity()
+        self.relu = nn.ReLU()
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.relu(self.body(x) + self.shortcut(x))
+
+
+class ResNetParamNet(nn.Module):
+    """ResNet-50-style ParamNet for the (B, 1, n, n) window: a 5×5 stem, residual modules of
+    bottleneck blocks (blocks, width) = (2, 16), (2, 32) /2, (2, 64) /2, global average
+    pooling, FC 512, linear output. He-normal weights (fan-out, ReLU gain)."""
+
+    def __init__(self, size: int, outputs: int, stages=((2, 16), (2, 32), (2, 64)), fc=512):
+        super().__init__()
+        del size  # global pooling: any size
+        layers: list[nn.Module] = [
+            nn.Conv2d(1, 32, 5, padding=2, bias=False),
+            nn.BatchNorm2d(32),
+            nn.ReLU(),
+            nn.MaxPool2d(2),
+        ]
+        cin = 32
+        for i, (blocks, width) in enumerate(stages):
+            for b in range(blocks):
+                layers.append(Bottleneck(cin, width, stride=2 if (i > 0 and b == 0) else 1))
+                cin = 4 * width
+        layers += [nn.AdaptiveAvgPool2d(1), nn.Flatten()]
+        self.features = nn.Sequential(*layers)
+        self.head = nn.Sequential(nn.Linear(cin, fc), nn.ReLU(), nn.Linear(fc, outputs))
+        for m in self.modules():
+            if isinstance(m, nn.Conv2d):
+                nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
+            elif isinstance(m, nn.Linear):
+                nn.init.kaiming_normal_(m.weight, nonlinearity="relu")
+                nn.init.zeros_(m.bias)
+
+    def forward(self, x: Tensor) -> Tensor:
+        return self.head(self.features(x))
