@@ -21,6 +21,8 @@ enum Command {
     Fit(commands::fit::FitArgs),
     /// Evaluate predictions against labels: mean 3D error, per joint, within-D curve.
     Score(commands::score::ScoreArgs),
+    /// Run exported models over prepared test shards: the paper's tables, seen / unseen.
+    Eval(commands::eval::EvalArgs),
     /// Hand-model demo: random hands through FKINE and back through IK.
     Demo(commands::demo::DemoArgs),
     /// Write the golden FKINE vectors both test suites read.
@@ -36,6 +38,7 @@ fn main() -> anyhow::Result<()> {
     match Cli::parse().command {
         Command::Fit(a) => commands::fit::run(a),
         Command::Score(a) => commands::score::run(a),
+        Command::Eval(a) => commands::eval::run(a),
         Command::Demo(a) => commands::demo::run(a),
         Command::Golden(a) => commands::golden::run(a),
         Command::View(a) => commands::view::run(a),

@@ -146,6 +146,8 @@ pub struct Preprocessor {
     pub cube: CubeConfig,
     zbuf: Vec<f32>,
     spans: Vec<(usize, usize)>,
+    /// Per window column u: (u − cx)/fx times R_CAM's first column (scratch).
+    ray_x: Vec<Vector3<f64>>,
 }
 
 impl Preprocessor {
@@ -154,6 +156,7 @@ impl Preprocessor {
             cube,
             zbuf: Vec::new(),
             spans: Vec::new(),
+            ray_x: Vec::new(),
         }
     }
 
@@ -210,10 +213,23 @@ impl Preprocessor {
             .min(f64::from(u16::MAX)) as u16;
         let r = geo.r_cam.matrix();
         let unit = frame.depth_unit_mm;
-        let mut any = false;
-        // A hand close to the camera covers several camera pixels per grid cell even at the
-        // cube's far side: then every `stride`-th pixel in each direction still puts a
-        // sample into every cell, and the rest add nothing the z-buffer needs.
+        // The cube point of pixel (u, v) at depth d is r·(d·ray(u, v) − COM) =
+        // d·(x_u·r₀ + (y_v·r₁ + r₂)) − r·COM with x_u = (u − cx)/fx, y_v = (v − cy)/fy and r_i
+        // the columns of r: per pixel three multiply-adds, no division.
+        let (fx_inv, fy_inv, ps_inv) = (1.0 / k.fx, 1.0 / k.fy, 1.0 / ps);
+        let (r0, r1, r2) = (
+            r.column(0).into_owned(),
+            r.column(1).into_owned(),
+            r.column(2).into_owned(),
+        );
+        let r_com = r * com_mm;
+        self.ray_x.clear();
+        self.ray_x
+            .extend((u0..=u1).map(|u| r0 * ((u as f64 - k.cx) * fx_inv)));
+        let footprint_per_mm = fx_inv * ps_inv;
+        let mut any = false; // A hand close to the camera covers several camera pixels per grid cell even at the
+                             // cube's far side: then every `stride`-th pixel in each direction still puts a
+                             // sample into every cell, and the rest add nothing the z-buffer needs.
         let cells_px = ps * k.fx.min(k.fy.abs()) / (com_mm.z + half);
         let stride = (cells_px.floor() as usize).max(1);
         let band = raw_hi - raw_lo;
@@ -222,6 +238,7 @@ impl Preprocessor {
         const BLOCK: usize = 32;
         for v in (v0..=v1).step_by(stride) {
             let row = &frame.pixels[v * w + u0..=v * w + u1];
+            let row_dir = r1 * ((v as f64 - k.cy) * fy_inv) + r2;
             for (b, block) in row.chunks(BLOCK).enumerate() {
                 // Most of the window is empty or far: test a block at once (vectorized).
                 if !block.iter().fold(false, |acc, &raw| acc | in_band(raw)) {
@@ -229,25 +246,20 @@ impl Preprocessor {
                 }
                 for (bi, &raw) in block.iter().enumerate() {
                     let du = b * BLOCK + bi;
-                    if !in_band(raw) || du % stride != 0 {
+                    // (`stride` is 1 for all but close hands: skip the division then)
+                    if !in_band(raw) || (stride > 1 && du % stride != 0) {
                         continue;
                     }
-                    let u = u0 + du;
                     let d = f64::from(raw) * unit;
-                    let p = Vector3::new(
-                        (u as f64 - k.cx) * d / k.fx,
-                        (v as f64 - k.cy) * d / k.fy,
-                        d,
-                    );
-                    let c = r * (p - com_mm);
+                    let c = (self.ray_x[du] + row_dir) * d - r_com;
                     if c.x.abs() >= half || c.y.abs() >= half || c.z.abs() >= half {
                         continue;
                     }
                     // A camera pixel may cover several grid cells (far or low-resolution sensors):
                     // splat it over its footprint so the crop has no holes.
-                    let footprint = d / k.fx / ps;
-                    let gx = (c.x + half) / ps;
-                    let gy = (c.y + half) / ps;
+                    let footprint = d * footprint_per_mm;
+                    let gx = (c.x + half) * ps_inv;
+                    let gy = (c.y + half) * ps_inv;
                     let z = c.z as f32;
                     if footprint <= 1.0 {
                         let i = gx as usize;
@@ -316,18 +328,28 @@ fn median3x3(zbuf: &[f32], n: usize, out: &mut [f32], scale: f32, spans: &mut Ve
         if lo > hi {
             continue;
         }
+        let inner_row = j >= 1 && j + 1 < n;
         for i in lo.saturating_sub(1)..=(hi + 1).min(n - 1) {
             let mut win = [f32::INFINITY; 9];
             let mut filled = 0;
-            let mut k = 0;
-            for jj in j as i64 - 1..=j as i64 + 1 {
-                for ii in i as i64 - 1..=i as i64 + 1 {
-                    if jj >= 0 && ii >= 0 && (jj as usize) < n && (ii as usize) < n {
-                        let v = zbuf[jj as usize * n + ii as usize];
-                        filled += usize::from(v.is_finite());
-                        win[k] = v;
+            if inner_row && i >= 1 && i + 1 < n {
+                // Away from the border: three slices, no per-cell bounds tests.
+                for (r, row) in win.chunks_exact_mut(3).enumerate() {
+                    let start = (j + r - 1) * n + i - 1;
+                    row.copy_from_slice(&zbuf[start..start + 3]);
+                }
+                filled = win.iter().filter(|v| v.is_finite()).count();
+            } else {
+                let mut k = 0;
+                for jj in j as i64 - 1..=j as i64 + 1 {
+                    for ii in i as i64 - 1..=i as i64 + 1 {
+                        if jj >= 0 && ii >= 0 && (jj as usize) < n && (ii as usize) < n {
+                            let v = zbuf[jj as usize * n + ii as usize];
+                            filled += usize::from(v.is_finite());
+                            win[k] = v;
+                        }
+                        k += 1;
                     }
-                    k += 1;
                 }
             }
             // Fewer than five measured cells: the median is empty, i.e. background.

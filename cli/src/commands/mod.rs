@@ -1,5 +1,6 @@
 pub mod data;
 pub mod demo;
+pub mod eval;
 pub mod fit;
 pub mod golden;
 pub mod prepare;

@@ -224,6 +224,11 @@ fn register_font() -> bool {
 
 /// The within-D curve as a PNG: D (mm) against the share of frames, in percent.
 pub fn plot_within_d(within_d: &[f64], title: &str, path: &Path) -> Result<()> {
+    plot_within_d_curves(&[("", within_d)], title, path)
+}
+
+/// Several labelled within-D curves in one PNG (a legend when any label is non-empty).
+pub fn plot_within_d_curves(curves: &[(&str, &[f64])], title: &str, path: &Path) -> Result<()> {
     use plotters::prelude::*;
     const W: u32 = 800;
     const H: u32 = 560;
@@ -278,13 +283,31 @@ pub fn plot_within_d(within_d: &[f64], title: &str, path: &Path) -> Result<()> {
                     .map_err(|e| plot_err(&e))?;
             }
         }
-        let curve = within_d
-            .iter()
-            .enumerate()
-            .map(|(d, &share)| (d as f64, 100.0 * share));
-        chart
-            .draw_series(LineSeries::new(curve, BLUE.stroke_width(2)))
-            .map_err(|e| plot_err(&e))?;
+        for (k, (label, within_d)) in curves.iter().enumerate() {
+            let color = Palette99::pick(k).to_rgba();
+            let curve = within_d
+                .iter()
+                .enumerate()
+                .map(|(d, &share)| (d as f64, 100.0 * share));
+            let series = chart
+                .draw_series(LineSeries::new(curve, color.stroke_width(2)))
+                .map_err(|e| plot_err(&e))?;
+            if text && !label.is_empty() {
+                series.label(*label).legend(move |(x, y)| {
+                    PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2))
+                });
+            }
+        }
+        if text && curves.iter().any(|(l, _)| !l.is_empty()) {
+            chart
+                .configure_series_labels()
+                .position(SeriesLabelPosition::LowerRight)
+                .label_font(("sans-serif", 13))
+                .background_style(WHITE.mix(0.85))
+                .border_style(BLACK)
+                .draw()
+                .map_err(|e| plot_err(&e))?;
+        }
         root.present().map_err(|e| plot_err(&e))?;
     }
     let img = image::RgbImage::from_raw(W, H, buf).context("plot buffer size")?;

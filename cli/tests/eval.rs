@@ -1,0 +1,209 @@
+//! `kinehand eval` as a user runs it: an exported (untrained) cascade over a small synthetic
+//! test set, seen / unseen decided from the manifest's training subjects, the report files,
+//! and the errors a user can make.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn kinehand(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_kinehand"))
+        .args(args)
+        .output()
+        .expect("run kinehand")
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn export(dir: &Path, kind: &str, stages: &str) {
+    let venv = workspace_root().join(".venv/bin/python");
+    let python = if venv.exists() {
+        venv
+    } else {
+        PathBuf::from("python3")
+    };
+    let status = Command::new(python)
+        .args(["-m", "kinehand_training.export_test_model", "--out"])
+        .arg(dir)
+        .args(["--kind", kind, "--stages", stages])
+        .current_dir(workspace_root().join("training"))
+        .status()
+        .expect("run the project's python");
+    assert!(status.success());
+}
+
+fn synth(dir: &Path, seed: &str) {
+    let o = kinehand(&[
+        "data",
+        "synth",
+        "--seed",
+        seed,
+        "--subjects",
+        "2",
+        "--frames-per-subject",
+        "4",
+        "--frame-seed",
+        "5",
+        "--out",
+        dir.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+}
+
+/// Name subjects 4000 and 4001 (subjects 0 and 1 of seed 4) as the model's training subjects.
+fn set_training_subjects(model: &Path, subjects: &str) {
+    let p = model.join("manifest.json");
+    let text = std::fs::read_to_string(&p).unwrap();
+    let text = text.replace("\"subjects\": []", &format!("\"subjects\": [{subjects}]"));
+    std::fs::write(&p, text).unwrap();
+}
+
+fn stdout(o: &Output) -> String {
+    assert!(
+        o.status.success(),
+        "kinehand failed: {}",
+        String::from_utf8_lossy(&o.stderr)
+    );
+    String::from_utf8_lossy(&o.stdout).to_string()
+}
+
+#[test]
+fn eval_splits_seen_and_unseen_and_writes_the_report() {
+    let dir = tempfile::tempdir().unwrap();
+    let (seen, unseen) = (dir.path().join("seen"), dir.path().join("unseen"));
+    synth(&seen, "4");
+    synth(&unseen, "9");
+    let variable = dir.path().join("variable");
+    export(&variable, "variable", "box,rot,scale");
+    set_training_subjects(&variable, "4000, 4001");
+    let direct = dir.path().join("direct");
+    export(&direct, "direct", "none");
+    let out = dir.path().join("report");
+    let text = stdout(&kinehand(&[
+        "eval",
+        "--model",
+        variable.to_str().unwrap(),
+        "--model",
+        direct.to_str().unwrap(),
+        "--data",
+        seen.to_str().unwrap(),
+        "--data",
+        unseen.to_str().unwrap(),
+        "--batch",
+        "3",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    let last = text.lines().last().unwrap();
+    // 16 frames: the 8 of seed 4 are seen, the 8 of seed 9 unseen.
+    let re = |s: &str| -> Vec<f64> {
+        s.split(|c: char| !(c.is_ascii_digit() || c == '.'))
+            .filter(|t| !t.is_empty() && t.contains('.'))
+            .map(|t| t.parse().unwrap())
+            .collect()
+    };
+    assert!(
+        last.starts_with("mean error ") && last.ends_with(" over 16 frames"),
+        "{last}"
+    );
+    let v = re(last);
+    assert_eq!(v.len(), 3, "{last}");
+    // The mean over all frames is the mean of the two equal-sized halves.
+    assert!((v[0] - 0.5 * (v[1] + v[2])).abs() < 0.011, "{last}");
+    assert!(text.contains("## Table I"), "{text}");
+    assert!(
+        text.contains("| Direct CNN |"),
+        "Table I lists the model without cascade"
+    );
+    assert!(text.contains("Variable Hand CNN with Box+Rot+ScaleNet | BoxNet"));
+    assert!(text.contains("inverse kinematics on the joints"));
+    for f in ["report.md", "report.json", "per_joint.csv", "within_d.png"] {
+        assert!(out.join(f).exists(), "{f}");
+    }
+    let json: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("report.json")).unwrap()).unwrap();
+    let models = json["models"].as_array().unwrap();
+    assert_eq!(models.len(), 2);
+    assert_eq!(models[0]["seen_mm"]["n"], 8);
+    assert_eq!(models[0]["unseen_mm"]["n"], 8);
+    // The Direct model names no training subjects: every frame is unseen for it.
+    assert_eq!(models[1]["unseen_mm"]["n"], 16);
+    let within = models[0]["within_d"].as_array().unwrap();
+    assert_eq!(within.len(), 81);
+    let w: Vec<f64> = within.iter().map(|x| x.as_f64().unwrap()).collect();
+    assert!(w.windows(2).all(|p| p[0] <= p[1]), "within-D is a CDF");
+}
+
+#[test]
+fn eval_reports_a_missing_model_or_empty_data_clearly() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("d");
+    synth(&data, "4");
+    let o = kinehand(&[
+        "eval",
+        "--model",
+        dir.path().join("nope").to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("cannot load the model") && err.contains("no model at"),
+        "{err}"
+    );
+    let empty = dir.path().join("empty");
+    std::fs::create_dir_all(&empty).unwrap();
+    let model = dir.path().join("m");
+    export(&model, "fixed", "none");
+    let o = kinehand(&[
+        "eval",
+        "--model",
+        model.to_str().unwrap(),
+        "--data",
+        empty.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("no shards"));
+}
+
+#[test]
+fn view_draws_a_shard_sample_and_the_models_estimate() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("d");
+    synth(&data, "4");
+    let model = dir.path().join("m");
+    export(&model, "variable", "box,rot,scale");
+    let png = dir.path().join("v.png");
+    // Sample 5 lies in the second subject (4 frames each).
+    let text = stdout(&kinehand(&[
+        "view",
+        "--shards",
+        data.to_str().unwrap(),
+        "--frame",
+        "5",
+        "--model",
+        model.to_str().unwrap(),
+        "--out",
+        png.to_str().unwrap(),
+    ]));
+    assert!(
+        text.contains("mean error ") && text.contains("over the 21 joints"),
+        "{text}"
+    );
+    assert!(text.contains("(subject 4001)"), "{text}");
+    let img = image::open(&png).unwrap();
+    assert_eq!((img.width(), img.height()), (528, 528));
+    let o = kinehand(&[
+        "view",
+        "--shards",
+        data.to_str().unwrap(),
+        "--frame",
+        "8",
+        "--out",
+        png.to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("fewer than 9 samples"));
+}

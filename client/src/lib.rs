@@ -1,0 +1,101 @@
+//! The kinehand client library: send depth frames to the hand-tracking service and receive
+//! hand poses, over iceoryx2 shared memory (SPEC §7).
+//!
+//! It links iceoryx2 and the wire types ([`kinehand_proto`]) and nothing heavier — no
+//! libtorch, no hand model — so an application stays small.
+//!
+//! - [`Producer`] (camera side): loan a frame buffer in shared memory, fill header and pixels
+//!   in place, send. Sequence numbers and capture times are filled in unless set.
+//! - [`Consumer`] (application side): results of one stream in frame order — blocking
+//!   [`Consumer::next`] with a timeout, [`Consumer::try_next`], [`Consumer::latest`].
+//! - [`StatsConsumer`]: the service's once-a-second [`Stats`](kinehand_proto::Stats).
+//! - [`transport`]: the service names, quality-of-service settings and the service-side
+//!   ports ([`FrameReceiver`](transport::FrameReceiver),
+//!   [`ResultSender`](transport::ResultSender)), shared by every side so they always agree.
+//!
+//! Every frame gets exactly one [`PoseResult`](kinehand_proto::PoseResult) with the frame's
+//! sequence number and a [`Status`](kinehand_proto::Status); all times are `CLOCK_MONOTONIC`
+//! nanoseconds, so `monotonic_ns() - result.capture_ns` is the end-to-end latency.
+//!
+//! # Two processes
+//!
+//! A camera process:
+//!
+//! ```no_run
+//! use kinehand_client::prelude::*;
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let mut producer = Producer::new(DEFAULT_PREFIX, 0, 640, 480)?;
+//! producer.set_intrinsics(475.065948, 475.065857, 315.944855, 245.287079);
+//! loop {
+//!     let mut frame = producer.loan(640, 480)?;
+//!     // The camera driver writes straight into shared memory.
+//!     frame.pixels_mut().fill(800);
+//!     frame.header_mut().hint = HandHint::com_uvd(320.0, 240.0, 800.0);
+//!     let sequence = producer.send(frame)?;
+//!     # if sequence > 10 { break; }
+//! }
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! An application process:
+//!
+//! ```no_run
+//! use std::time::Duration;
+//! use kinehand_client::prelude::*;
+//!
+//! # fn main() -> Result<(), Box<dyn std::error::Error>> {
+//! let consumer = Consumer::new(DEFAULT_PREFIX, 0)?;
+//! while let Some(result) = consumer.next(Duration::from_secs(1))? {
+//!     let latency_ms = result.age_ns(monotonic_ns()) as f64 * 1e-6;
+//!     match result.pose() {
+//!         Some(joints) => println!("#{} wrist at {:?} mm, {latency_ms:.2} ms", result.sequence, joints[0]),
+//!         None => println!("#{} {}: {}", result.sequence, result.status, result.reason_text()),
+//!     }
+//! }
+//! # Ok(())
+//! # }
+//! ```
+//!
+//! Between them runs the service — or, for trying the library without a model,
+//! `kinehand-echo serve` (this crate's binary), which answers every frame after validating it
+//! (ground truth or the hint's centre stands in for the pose). `examples/pipeline.rs` is this
+//! example runnable (`-- producer` / `-- consumer`, one terminal each, with
+//! `cargo run -p kinehand-client --bin kinehand-echo -- serve` in a third);
+//! `client/tests/processes.rs` runs it with real processes, and also kills a consumer with
+//! SIGKILL to show that the others carry on and a new consumer attaches.
+//!
+//! # Behaviour worth knowing
+//!
+//! - Nobody waits for anybody: buffers overflow safely (oldest sample dropped), so a slow
+//!   consumer cannot stall the service and a stalled service cannot stall the camera. The
+//!   [`transport`] docs give the buffer sizes and why.
+//! - Start order does not matter and restarts need no clean-up: whichever side comes first
+//!   creates the services, creating a node removes what killed processes left behind
+//!   (iceoryx2 dead-node clean-up), and ports reconnect to new peers by themselves.
+//! - Nodes are created with iceoryx2's signal handling disabled, so the library never takes
+//!   Ctrl-C away from the application.
+//! - [`Producer`], [`Consumer`] and the transport ports are `Send` (iceoryx2's thread-safe
+//!   `ipc_threadsafe` service type), so they can live on a camera or render thread.
+#![forbid(unsafe_code)]
+
+mod consumer;
+mod error;
+mod producer;
+pub mod transport;
+
+pub use consumer::{Consumer, StatsConsumer};
+pub use error::{Error, Result};
+pub use producer::{FrameLoan, Producer};
+
+pub use kinehand_proto as proto;
+
+/// The common imports: the client types and the wire types.
+pub mod prelude {
+    pub use crate::{Consumer, Error, FrameLoan, Producer, StatsConsumer};
+    pub use kinehand_proto::{
+        monotonic_ns, unique_prefix, BadFrameReason, FrameHeader, GroundTruth, HandHint, Hint,
+        PoseResult, Reason, Stats, Status, DEFAULT_PREFIX, JOINT_NAMES, NUM_JOINTS, WIRE_VERSION,
+    };
+}

@@ -1,0 +1,177 @@
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::prelude::*;
+use iceoryx2::sample_mut::SampleMut;
+use kinehand_proto::{monotonic_ns, FrameHeader, MAX_HEIGHT, MAX_PIXELS, MAX_WIDTH};
+
+use crate::error::{transport, Error, Result};
+use crate::transport::{self as tp, EventService, FramesService, Ipc};
+
+/// Writes depth frames of one stream into shared memory (camera side).
+///
+/// Loan a buffer with [`Producer::loan`], fill header and pixels in place, hand it back with
+/// [`Producer::send`]: the pixels are written once, by the camera, and read in place by the
+/// service. Each send wakes the service through the frames event.
+///
+/// Frames up to `max_width × max_height` come from memory allocated at creation; a larger
+/// frame (up to [`MAX_WIDTH`] × [`MAX_HEIGHT`]) makes iceoryx2 allocate a bigger segment
+/// (power-of-two growth), once, at the cost of that one loan.
+#[derive(Debug)]
+pub struct Producer {
+    stream: u32,
+    next_sequence: u64,
+    template: FrameHeader,
+    publisher: Publisher<Ipc, [u16], FrameHeader>,
+    notifier: Notifier<Ipc>,
+    // Ports must not outlive their services and node; kept here in drop order after them.
+    _services: (FramesService, EventService),
+    _node: Node<Ipc>,
+}
+
+/// A loaned frame buffer in shared memory; fill it and pass it to [`Producer::send`]. Dropping
+/// it without sending returns the memory.
+#[derive(Debug)]
+pub struct FrameLoan {
+    sample: SampleMut<Ipc, [u16], FrameHeader>,
+}
+
+impl FrameLoan {
+    /// The header (pre-filled by [`Producer::loan`]).
+    pub fn header(&self) -> &FrameHeader {
+        self.sample.user_header()
+    }
+
+    /// The header, to fill in place.
+    pub fn header_mut(&mut self) -> &mut FrameHeader {
+        self.sample.user_header_mut()
+    }
+
+    /// The `width × height` pixels, row-major.
+    pub fn pixels(&self) -> &[u16] {
+        self.sample.payload()
+    }
+
+    /// The pixels, to fill in place.
+    pub fn pixels_mut(&mut self) -> &mut [u16] {
+        self.sample.payload_mut()
+    }
+}
+
+fn check_size(width: u32, height: u32) -> Result<()> {
+    if width == 0 || height == 0 || width > MAX_WIDTH || height > MAX_HEIGHT {
+        return Err(Error::FrameSize {
+            width,
+            height,
+            max_width: MAX_WIDTH,
+            max_height: MAX_HEIGHT,
+        });
+    }
+    Ok(())
+}
+
+impl Producer {
+    /// A producer for `stream` under `prefix` ([`kinehand_proto::DEFAULT_PREFIX`] in
+    /// production), with shared memory preallocated for frames up to `max_width × max_height`.
+    pub fn new(prefix: &str, stream: u32, max_width: u32, max_height: u32) -> Result<Self> {
+        check_size(max_width, max_height)?;
+        let node = tp::node("kinehand-producer")?;
+        let (frames, event) = tp::open_frames(&node, prefix, stream)?;
+        let publisher = frames
+            .publisher_builder()
+            .initial_max_slice_len(max_width as usize * max_height as usize)
+            .allocation_strategy(AllocationStrategy::PowerOfTwo)
+            .max_loaned_samples(tp::qos::FRAMES_PUBLISHER_LOANS)
+            .create()
+            .map_err(transport("create frames publisher"))?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(transport("create frames notifier"))?;
+        Ok(Self {
+            stream,
+            next_sequence: 0,
+            template: FrameHeader {
+                stream,
+                ..FrameHeader::default()
+            },
+            publisher,
+            notifier,
+            _services: (frames, event),
+            _node: node,
+        })
+    }
+
+    /// Sets the intrinsics written into every following loan's header.
+    pub fn set_intrinsics(&mut self, fx: f64, fy: f64, cx: f64, cy: f64) {
+        self.template.set_intrinsics(fx, fy, cx, cy);
+    }
+
+    /// Sets the depth unit (mm per `u16` step) written into every following loan's header.
+    pub fn set_depth_unit_mm(&mut self, depth_unit_mm: f32) {
+        self.template.depth_unit_mm = depth_unit_mm;
+    }
+
+    /// The stream this producer writes.
+    pub fn stream(&self) -> u32 {
+        self.stream
+    }
+
+    /// The sequence number the next loan will carry.
+    pub fn next_sequence(&self) -> u64 {
+        self.next_sequence
+    }
+
+    /// Loans a `width × height` frame buffer. The header is pre-filled: wire version, stream,
+    /// size, the intrinsics and depth unit set on the producer, the next sequence number, and
+    /// capture time 0 (= stamp at send). The pixels are zeroed (0 = no measurement), so a
+    /// partial fill is still a valid frame.
+    pub fn loan(&mut self, width: u32, height: u32) -> Result<FrameLoan> {
+        check_size(width, height)?;
+        let len = width as usize * height as usize;
+        debug_assert!(len <= MAX_PIXELS);
+        let mut sample = self
+            .publisher
+            .loan_slice(len)
+            .map_err(transport("loan frame"))?;
+        *sample.user_header_mut() = FrameHeader {
+            width,
+            height,
+            sequence: self.next_sequence,
+            ..self.template
+        };
+        Ok(FrameLoan { sample })
+    }
+
+    /// Loans a frame and copies `pixels` into it: for replaying recorded frames that already
+    /// sit in memory. Prefer [`Producer::loan`] when the camera can write in place.
+    pub fn loan_copy(&mut self, width: u32, height: u32, pixels: &[u16]) -> Result<FrameLoan> {
+        if pixels.len() as u64 != u64::from(width) * u64::from(height) {
+            return Err(Error::PixelCount {
+                got: pixels.len(),
+                width,
+                height,
+            });
+        }
+        let mut loan = self.loan(width, height)?;
+        loan.pixels_mut().copy_from_slice(pixels);
+        Ok(loan)
+    }
+
+    /// Sends a filled frame and wakes the service. A capture time left at 0 is stamped now;
+    /// the following loan continues the sequence after this frame's (so setting a sequence
+    /// by hand re-bases the counter). Returns the frame's sequence number.
+    ///
+    /// Nothing is checked here beyond what the loan guaranteed: a header that lies (about
+    /// its size, its version…) is sent as is and answered `bad-frame` by the service.
+    pub fn send(&mut self, mut loan: FrameLoan) -> Result<u64> {
+        let header = loan.header_mut();
+        if header.capture_ns == 0 {
+            header.capture_ns = monotonic_ns();
+        }
+        let sequence = header.sequence;
+        loan.sample.send().map_err(transport("send frame"))?;
+        self.next_sequence = sequence.wrapping_add(1);
+        self.notifier.notify().map_err(transport("notify frames"))?;
+        Ok(sequence)
+    }
+}

@@ -1,0 +1,209 @@
+//! Both sides in one process: the API contracts of Producer, Consumer and the service-side
+//! ports, including malformed frames and frames larger than preallocated.
+
+use std::time::Duration;
+
+use kinehand_client::prelude::*;
+use kinehand_client::transport::{self, FrameReceiver, ResultSender, StatsSender};
+
+const WAIT: Duration = Duration::from_secs(10);
+
+fn producer(prefix: &str, max_w: u32, max_h: u32) -> Producer {
+    let mut p = Producer::new(prefix, 0, max_w, max_h).expect("producer");
+    p.set_intrinsics(588.03, 587.07, 320.0, 240.0);
+    p
+}
+
+#[test]
+fn loans_are_prefilled_and_sequences_continue() {
+    let prefix = unique_prefix("loan");
+    let node = transport::node("test").expect("node");
+    let frames = FrameReceiver::new(&node, &prefix, 0).expect("frames");
+    let mut p = producer(&prefix, 64, 48);
+
+    let loan = p.loan(64, 48).expect("loan");
+    let h = *loan.header();
+    assert_eq!(
+        (h.wire_version, h.stream, h.width, h.height),
+        (WIRE_VERSION, 0, 64, 48)
+    );
+    assert_eq!((h.sequence, h.capture_ns), (0, 0));
+    assert_eq!((h.fx, h.fy, h.cx, h.cy), (588.03, 587.07, 320.0, 240.0));
+    assert!(loan.pixels().iter().all(|&p| p == 0));
+    let before = monotonic_ns();
+    assert_eq!(p.send(loan).expect("send"), 0);
+
+    // A hand-set sequence re-bases the counter; a hand-set capture time is kept.
+    let mut loan = p.loan(64, 48).expect("loan");
+    assert_eq!(loan.header().sequence, 1);
+    loan.header_mut().sequence = 100;
+    loan.header_mut().capture_ns = 7;
+    assert_eq!(p.send(loan).expect("send"), 100);
+    assert_eq!(p.next_sequence(), 101);
+
+    let first = frames.receive(WAIT).expect("receive").expect("frame 0");
+    assert_eq!(first.user_header().sequence, 0);
+    assert!(first.user_header().capture_ns >= before, "stamped at send");
+    assert_eq!(first.payload().len(), 64 * 48);
+    let second = frames.receive(WAIT).expect("receive").expect("frame 100");
+    assert_eq!(
+        (
+            second.user_header().sequence,
+            second.user_header().capture_ns
+        ),
+        (100, 7)
+    );
+}
+
+#[test]
+fn frames_larger_than_preallocated_still_go_through() {
+    let prefix = unique_prefix("grow");
+    let node = transport::node("test").expect("node");
+    let frames = FrameReceiver::new(&node, &prefix, 0).expect("frames");
+    let mut p = producer(&prefix, 64, 48);
+    let pixels: Vec<u16> = (0..640 * 480).map(|i| (i % 4096) as u16).collect();
+    let loan = p
+        .loan_copy(640, 480, &pixels)
+        .expect("a bigger loan grows the segment");
+    p.send(loan).expect("send");
+    let got = frames.receive(WAIT).expect("receive").expect("frame");
+    assert_eq!(got.payload(), &pixels[..]);
+    assert_eq!(got.user_header().validate_frame(got.payload()), Ok(()));
+}
+
+#[test]
+fn impossible_sizes_are_refused_at_loan() {
+    let prefix = unique_prefix("size");
+    let mut p = producer(&prefix, 64, 48);
+    for (w, h) in [(0, 48), (64, 0), (MAX_WIDTH + 1, 1), (1, MAX_HEIGHT + 1)] {
+        assert!(
+            matches!(p.loan(w, h), Err(Error::FrameSize { .. })),
+            "{w}x{h}"
+        );
+    }
+    assert!(matches!(
+        p.loan_copy(4, 4, &[1; 15]),
+        Err(Error::PixelCount { got: 15, .. })
+    ));
+    assert!(matches!(
+        Producer::new(&prefix, 1, 0, 480),
+        Err(Error::FrameSize { .. })
+    ));
+    assert!(matches!(
+        Consumer::new(&"x".repeat(300), 0),
+        Err(Error::ServiceName(_))
+    ));
+}
+
+use kinehand_client::proto::{MAX_HEIGHT, MAX_WIDTH};
+
+/// The service's view: a header that lies is caught by validation on the receiving side.
+#[test]
+fn malformed_frames_are_caught_on_the_receiving_side() {
+    let prefix = unique_prefix("bad");
+    let node = transport::node("test").expect("node");
+    let frames = FrameReceiver::new(&node, &prefix, 0).expect("frames");
+    let mut p = producer(&prefix, 64, 48);
+
+    type Breaker = fn(&mut FrameHeader);
+    let cases: [(Breaker, Reason); 5] = [
+        (|h| h.width = 65, Reason::LENGTH_MISMATCH),
+        (|h| h.wire_version = 99, Reason::WIRE_VERSION),
+        (|h| h.fx = f64::NAN, Reason::BAD_INTRINSICS),
+        (|h| h.height = 100_000, Reason::TOO_LARGE),
+        (|_| {}, Reason::ALL_ZERO_DEPTH),
+    ];
+    for (break_it, _) in &cases {
+        let mut loan = p.loan(64, 48).expect("loan");
+        break_it(loan.header_mut());
+        p.send(loan).expect("a lying header is still sent");
+    }
+    for (_, reason) in cases {
+        let f = frames.receive(WAIT).expect("receive").expect("frame");
+        let why = f
+            .user_header()
+            .validate_frame(f.payload())
+            .expect_err("rejected");
+        assert_eq!(why.reason(), reason);
+    }
+}
+
+#[test]
+fn consumer_next_try_next_and_latest() {
+    let prefix = unique_prefix("consumer");
+    let node = transport::node("test").expect("node");
+    let sender = ResultSender::new(&node, &prefix, 0).expect("sender");
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+
+    assert_eq!(consumer.try_next().expect("try"), None);
+    assert_eq!(
+        consumer.next(Duration::from_millis(30)).expect("next"),
+        None,
+        "times out empty"
+    );
+
+    let mut r = PoseResult::default();
+    for seq in 0..5 {
+        r.sequence = seq;
+        assert_eq!(sender.send(&r).expect("send"), 1, "one subscriber");
+    }
+    let first = consumer.next(WAIT).expect("next").expect("result");
+    assert_eq!(first.sequence, 0);
+    assert!(first.published_ns > 0, "stamped by the sender");
+    assert_eq!(
+        consumer.try_next().expect("try").map(|r| r.sequence),
+        Some(1)
+    );
+    assert_eq!(
+        consumer.latest().expect("latest").map(|r| r.sequence),
+        Some(4)
+    );
+    assert_eq!(consumer.latest().expect("latest"), None, "drained");
+
+    // A result sent from another thread wakes a blocked next().
+    let handle = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(50));
+        let r = PoseResult {
+            sequence: 9,
+            ..PoseResult::default()
+        };
+        sender.send(&r).expect("send");
+        sender
+    });
+    let woke = consumer
+        .next(WAIT)
+        .expect("next")
+        .expect("woken by the event");
+    assert_eq!(woke.sequence, 9);
+    let _sender = handle.join().expect("thread");
+}
+
+#[test]
+fn stats_reach_a_watcher() {
+    let prefix = unique_prefix("stats");
+    let node = transport::node("test").expect("node");
+    let watcher = StatsConsumer::new(&prefix).expect("watcher");
+    assert_eq!(watcher.latest().expect("latest"), None);
+    let sender = StatsSender::new(&node, &prefix).expect("stats sender");
+    let mut stats = Stats {
+        frames_in: 42,
+        ..Stats::default()
+    };
+    stats.count_out(Status::OK);
+    sender.send(&stats).expect("send");
+
+    let got = watcher.next(WAIT).expect("next").expect("stats");
+    assert_eq!(got.frames_in, 42);
+    assert_eq!(got.out(Status::OK), 1);
+}
+
+#[test]
+fn ports_are_send() {
+    fn is_send<T: Send>() {}
+    is_send::<Producer>();
+    is_send::<Consumer>();
+    is_send::<FrameLoan>();
+    is_send::<FrameReceiver>();
+    is_send::<ResultSender>();
+    is_send::<transport::FrameSample>();
+}

@@ -1,0 +1,82 @@
+//! The wire types of kinehand: what producers, the service and consumers exchange over
+//! iceoryx2 shared memory (SPEC §7).
+//!
+//! - [`FrameHeader`]: the iceoryx2 *user header* of a frame sample whose payload is the `[u16]`
+//!   depth pixels, row-major, `width × height` of them.
+//! - [`PoseResult`]: the fixed-size payload of a result sample; one per frame, same sequence.
+//! - [`Stats`]: the service's counters and latency percentiles, published once a second.
+//! - Service names per stream ([`frames_service`], [`results_service`], [`stats_service`]).
+//!
+//! Every type is `#[repr(C)]`, holds no pointers and no `bool` or Rust `enum` (a byte written
+//! by a newer or broken peer must never be undefined behaviour to read): flags are `u32`,
+//! enumerations are `u32` newtypes with constants ([`Status`], [`Reason`], [`HintKind`]).
+//! There is no implicit padding either; reserved fields are explicit and written as zero. The
+//! layout is pinned by `tests/layout.rs`: a change there is a wire change and must bump
+//! [`WIRE_VERSION`].
+//!
+//! iceoryx2 checks the type name, size and alignment of payload and user header when a port
+//! opens a service, so peers with a different layout fail at start (`IncompatibleTypes`).
+//! [`FrameHeader::wire_version`] covers what that check cannot see: the same layout with a
+//! different meaning, answered per frame with [`Status::BAD_FRAME`] / [`Reason::WIRE_VERSION`].
+//!
+//! Conventions (SPEC §2): camera frame x right, y down, z forward, millimetres; timestamps are
+//! `CLOCK_MONOTONIC` nanoseconds ([`monotonic_ns`]); joints in the HANDS 2017 order
+//! ([`JOINT_NAMES`]).
+//!
+//! ```
+//! use kinehand_proto::*;
+//!
+//! let mut header = FrameHeader::default();
+//! header.width = 4;
+//! header.height = 2;
+//! header.set_intrinsics(475.065948, 475.065857, 315.944855, 245.287079);
+//! header.hint = HandHint::com_uvd(2.0, 1.0, 450.0);
+//! let pixels = [600u16; 8];
+//! assert!(header.validate_frame(&pixels).is_ok());
+//! assert_eq!(
+//!     header.validate(7).unwrap_err().reason(),
+//!     Reason::LENGTH_MISMATCH
+//! );
+//!
+//! let result = PoseResult::bad_frame(&header, monotonic_ns(), &BadFrameReason::AllZeroDepth);
+//! assert_eq!(result.status, Status::BAD_FRAME);
+//! assert_eq!(result.reason_text(), "all pixels are zero (no depth)");
+//! ```
+
+mod frame;
+mod names;
+mod result;
+mod stats;
+mod status;
+mod time;
+
+pub use frame::{
+    BadFrameReason, FrameHeader, GroundTruth, HandHint, Hint, HintKind, MAX_HEIGHT, MAX_PIXELS,
+    MAX_WIDTH,
+};
+pub use names::{frames_service, results_service, stats_service, unique_prefix, DEFAULT_PREFIX};
+pub use result::{PoseResult, StageTimings, REASON_TEXT_LEN};
+pub use stats::{LatencySummary, StageLatencies, Stats, STATS_STATUS_SLOTS};
+pub use status::{Reason, Status};
+pub use time::monotonic_ns;
+
+/// The wire version this crate writes and accepts. Bump it with any change of layout or
+/// meaning of a wire type (the layout tests fail on layout changes).
+pub const WIRE_VERSION: u32 = 1;
+
+/// Number of hand joints (HANDS 2017 order, [`JOINT_NAMES`]).
+pub const NUM_JOINTS: usize = 21;
+
+/// Number of hand-model parameters Λ (SPEC §3).
+pub const NUM_PARAMS: usize = 61;
+
+/// The 21 joints in the HANDS 2017 order of SPEC §2 (T thumb, I index, M middle, R ring,
+/// P pinky). Mirrors `kinehand_hand::joints`; this crate does not depend on the hand model so
+/// that applications link only iceoryx2 and these types.
+pub const JOINT_NAMES: [&str; NUM_JOINTS] = [
+    "W", "TMCP", "IMCP", "MMCP", "RMCP", "PMCP", "TPIP", "TDIP", "TTIP", "IPIP", "IDIP", "ITIP",
+    "MPIP", "MDIP", "MTIP", "RPIP", "RDIP", "RTIP", "PPIP", "PDIP", "PTIP",
+];
+
+/// 21 joints in camera millimetres, `[x, y, z]` each.
+pub type Joints = [[f32; 3]; NUM_JOINTS];

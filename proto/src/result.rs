@@ -1,0 +1,168 @@
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::{BadFrameReason, FrameHeader, Joints, Reason, Status, NUM_PARAMS, WIRE_VERSION};
+
+/// Bytes of [`PoseResult::reason_text`]: UTF-8, NUL-padded, at most 63 bytes of text so a C
+/// reader always finds a terminating NUL.
+pub const REASON_TEXT_LEN: usize = 64;
+
+/// Time spent per stage on one frame, nanoseconds. Stages that did not run are 0.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("kinehand::StageTimings")]
+pub struct StageTimings {
+    /// Received by the service → a worker started on it.
+    pub queue_ns: u64,
+    /// Localization and pre-processing (SPEC §4).
+    pub preprocess_ns: u64,
+    /// The cascade's wall time for the batch this frame was in (shared, not divided).
+    pub inference_ns: u64,
+    /// FKINE, back-transform, result assembly.
+    pub postprocess_ns: u64,
+    /// Received → published, i.e. the service's whole share.
+    pub total_ns: u64,
+}
+
+/// The payload of a result sample: the service's one answer to one frame (SPEC §7).
+///
+/// Size 696 bytes, alignment 8 (pinned by `tests/layout.rs`). Pose fields (`joints` …
+/// `com`) are meaningful only when [`PoseResult::has_pose`] is 1; they are zero otherwise.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("kinehand::PoseResult")]
+pub struct PoseResult {
+    /// [`WIRE_VERSION`] of the writer.
+    pub wire_version: u32,
+    /// Stream of the frame.
+    pub stream: u32,
+    /// Sequence of the frame answered.
+    pub sequence: u64,
+    /// The frame's `user_tag`, echoed.
+    pub user_tag: u64,
+    /// The frame's capture time, `CLOCK_MONOTONIC` ns.
+    pub capture_ns: u64,
+    /// When the service took the frame from shared memory.
+    pub received_ns: u64,
+    /// When the service published this result.
+    pub published_ns: u64,
+    /// What became of the frame.
+    pub status: Status,
+    /// Why (a code of the status's family; [`Reason::NONE`] for ok).
+    pub reason: Reason,
+    /// 1 when the pose fields hold a pose, else 0. A `u32`, not `bool`: any bit pattern from a
+    /// peer is a valid value.
+    pub has_pose: u32,
+    /// Frames in the inference batch this frame was part of (0 when none ran).
+    pub batch_size: u32,
+    /// Per-stage timings.
+    pub timings: StageTimings,
+    /// The 21 joints in camera mm (SPEC §2 order).
+    pub joints: Joints,
+    /// Hand parameters Λ (SPEC §3 order).
+    pub params: [f32; NUM_PARAMS],
+    /// The cascade's translation t (MMCP − COM), mm.
+    pub t: [f32; 3],
+    /// The cascade's in-plane angle α_z, radians.
+    pub alpha_z: f32,
+    /// The cascade's hand scale s.
+    pub scale: f32,
+    /// The hand centre used for pre-processing, camera mm.
+    pub com: [f32; 3],
+    /// Human-readable reason, UTF-8, NUL-padded ([`PoseResult::reason_text`]).
+    pub reason_text: [u8; REASON_TEXT_LEN],
+}
+
+impl Default for PoseResult {
+    fn default() -> Self {
+        Self {
+            wire_version: WIRE_VERSION,
+            stream: 0,
+            sequence: 0,
+            user_tag: 0,
+            capture_ns: 0,
+            received_ns: 0,
+            published_ns: 0,
+            status: Status::OK,
+            reason: Reason::NONE,
+            has_pose: 0,
+            batch_size: 0,
+            timings: StageTimings::default(),
+            joints: [[0.0; 3]; crate::NUM_JOINTS],
+            params: [0.0; NUM_PARAMS],
+            t: [0.0; 3],
+            alpha_z: 0.0,
+            scale: 0.0,
+            com: [0.0; 3],
+            reason_text: [0; REASON_TEXT_LEN],
+        }
+    }
+}
+
+impl PoseResult {
+    /// A result for `frame` with its identity and times filled in (status ok, no pose yet).
+    /// Takes only fields that mean something whatever else the header holds, so it is safe on
+    /// a malformed frame.
+    pub fn for_frame(frame: &FrameHeader, received_ns: u64) -> Self {
+        Self {
+            stream: frame.stream,
+            sequence: frame.sequence,
+            user_tag: frame.user_tag,
+            capture_ns: frame.capture_ns,
+            received_ns,
+            ..Self::default()
+        }
+    }
+
+    /// The answer to a malformed frame: status bad-frame, the reason's code and text.
+    pub fn bad_frame(frame: &FrameHeader, received_ns: u64, why: &BadFrameReason) -> Self {
+        let mut r = Self::for_frame(frame, received_ns);
+        r.set_status(Status::BAD_FRAME, why.reason(), &why.to_string());
+        r
+    }
+
+    /// Sets status, reason code and text; a status other than ok clears the pose flag.
+    pub fn set_status(&mut self, status: Status, reason: Reason, text: &str) {
+        self.status = status;
+        self.reason = reason;
+        if status != Status::OK {
+            self.has_pose = 0;
+        }
+        self.set_reason_text(text);
+    }
+
+    /// Writes `text`, cut at a character boundary to at most 63 bytes, NUL-padded.
+    pub fn set_reason_text(&mut self, text: &str) {
+        let mut end = text.len().min(REASON_TEXT_LEN - 1);
+        while !text.is_char_boundary(end) {
+            end -= 1;
+        }
+        self.reason_text = [0; REASON_TEXT_LEN];
+        self.reason_text[..end].copy_from_slice(&text.as_bytes()[..end]);
+    }
+
+    /// The reason text up to the first NUL. Bytes from a peer that are not UTF-8 end the text
+    /// at the last valid character instead of failing.
+    pub fn reason_text(&self) -> &str {
+        let len = self
+            .reason_text
+            .iter()
+            .position(|&b| b == 0)
+            .unwrap_or(REASON_TEXT_LEN);
+        let bytes = &self.reason_text[..len];
+        match std::str::from_utf8(bytes) {
+            Ok(s) => s,
+            // valid_up_to is a char boundary, so this second parse cannot fail.
+            Err(e) => std::str::from_utf8(&bytes[..e.valid_up_to()]).unwrap_or(""),
+        }
+    }
+
+    /// The joints when the result holds a pose.
+    pub fn pose(&self) -> Option<&Joints> {
+        (self.has_pose == 1 && self.status == Status::OK).then_some(&self.joints)
+    }
+
+    /// Capture → `now_ns` (e.g. when a consumer received it), saturating at 0.
+    pub fn age_ns(&self, now_ns: u64) -> u64 {
+        now_ns.saturating_sub(self.capture_ns)
+    }
+}

@@ -1,0 +1,125 @@
+use iceoryx2::prelude::ZeroCopySend;
+
+use crate::{Status, WIRE_VERSION};
+
+/// Slots of [`Stats::frames_out`]: one per status code 0..=6, the last for every code ≥ 7, so
+/// a newer service's extra statuses still add up.
+pub const STATS_STATUS_SLOTS: usize = 8;
+
+/// Latency percentiles of one stage, nanoseconds (0 when `count` is 0).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("kinehand::LatencySummary")]
+pub struct LatencySummary {
+    /// Samples recorded.
+    pub count: u64,
+    /// Mean.
+    pub mean_ns: u64,
+    /// Median.
+    pub p50_ns: u64,
+    /// 99th percentile.
+    pub p99_ns: u64,
+    /// 99.9th percentile.
+    pub p999_ns: u64,
+    /// Maximum.
+    pub max_ns: u64,
+}
+
+/// Latency summaries per stage (the stages of [`StageTimings`](crate::StageTimings) plus end to
+/// end).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("kinehand::StageLatencies")]
+pub struct StageLatencies {
+    /// Received → worker start.
+    pub queue: LatencySummary,
+    /// Pre-processing.
+    pub preprocess: LatencySummary,
+    /// Cascade per batch.
+    pub inference: LatencySummary,
+    /// FKINE and assembly.
+    pub postprocess: LatencySummary,
+    /// Received → published.
+    pub total: LatencySummary,
+    /// Capture → published (includes the transport and the producer's clock).
+    pub end_to_end: LatencySummary,
+}
+
+/// The payload of the stats service ([`stats_service`](crate::stats_service)), published by the
+/// service once a second. Counters are cumulative since start; consumers get rates from the
+/// difference of two messages. Size 704 bytes, alignment 8.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
+#[type_name("kinehand::Stats")]
+pub struct Stats {
+    /// [`WIRE_VERSION`] of the writer.
+    pub wire_version: u32,
+    /// Streams served.
+    pub streams: u32,
+    /// Inference workers.
+    pub workers: u32,
+    /// Written as 0.
+    pub reserved: u32,
+    /// When this message was published, `CLOCK_MONOTONIC` ns.
+    pub published_ns: u64,
+    /// Time since the service started, ns.
+    pub uptime_ns: u64,
+    /// Length of the window `interval` covers, ns (about 1 s).
+    pub interval_ns: u64,
+    /// Frames received, all streams.
+    pub frames_in: u64,
+    /// Results published, by status code ([`Stats::out_slot`]).
+    pub frames_out: [u64; STATS_STATUS_SLOTS],
+    /// Sequence numbers skipped by producers' streams: frames lost before the service saw
+    /// them (e.g. overwritten in a full subscriber buffer).
+    pub frames_gap: u64,
+    /// Inference batches run.
+    pub batches: u64,
+    /// Latencies over the last `interval_ns`.
+    pub interval: StageLatencies,
+    /// Latencies since start.
+    pub cumulative: StageLatencies,
+}
+
+impl Default for Stats {
+    fn default() -> Self {
+        Self {
+            wire_version: WIRE_VERSION,
+            streams: 0,
+            workers: 0,
+            reserved: 0,
+            published_ns: 0,
+            uptime_ns: 0,
+            interval_ns: 0,
+            frames_in: 0,
+            frames_out: [0; STATS_STATUS_SLOTS],
+            frames_gap: 0,
+            batches: 0,
+            interval: StageLatencies::default(),
+            cumulative: StageLatencies::default(),
+        }
+    }
+}
+
+impl Stats {
+    /// The [`Stats::frames_out`] slot of a status.
+    pub fn out_slot(status: Status) -> usize {
+        (status.0 as usize).min(STATS_STATUS_SLOTS - 1)
+    }
+
+    /// Counts one published result of `status`.
+    pub fn count_out(&mut self, status: Status) {
+        let slot = Self::out_slot(status);
+        self.frames_out[slot] = self.frames_out[slot].saturating_add(1);
+    }
+
+    /// Results published of `status`.
+    pub fn out(&self, status: Status) -> u64 {
+        self.frames_out[Self::out_slot(status)]
+    }
+
+    /// Results published, all statuses.
+    pub fn frames_out_total(&self) -> u64 {
+        self.frames_out.iter().sum()
+    }
+}

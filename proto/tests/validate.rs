@@ -1,0 +1,320 @@
+//! The validation error paths the service relies on, and the status / reason codes.
+
+use kinehand_proto::*;
+
+fn good_header(width: u32, height: u32) -> FrameHeader {
+    let mut h = FrameHeader {
+        width,
+        height,
+        ..FrameHeader::default()
+    };
+    h.set_intrinsics(475.065948, 475.065857, 315.944855, 245.287079);
+    h
+}
+
+fn reason_of(h: &FrameHeader, len: usize) -> Reason {
+    h.validate(len).expect_err("should be rejected").reason()
+}
+
+#[test]
+fn a_good_frame_passes() {
+    let h = good_header(640, 480);
+    let mut pixels = vec![0u16; 640 * 480];
+    pixels[1234] = 700;
+    assert_eq!(h.validate_frame(&pixels), Ok(()));
+}
+
+#[test]
+fn wire_version_is_checked_first() {
+    let mut h = good_header(0, 0);
+    h.wire_version = 2;
+    assert_eq!(h.validate(0), Err(BadFrameReason::WireVersion { found: 2 }));
+    assert_eq!(reason_of(&h, 0), Reason::WIRE_VERSION);
+}
+
+#[test]
+fn zero_sizes_are_rejected() {
+    for (w, h) in [(0, 480), (640, 0), (0, 0)] {
+        assert_eq!(reason_of(&good_header(w, h), 0), Reason::ZERO_SIZE);
+    }
+}
+
+#[test]
+fn huge_sizes_are_rejected_before_the_length() {
+    let h = good_header(MAX_WIDTH + 1, 10);
+    assert_eq!(reason_of(&h, 10), Reason::TOO_LARGE);
+    let h = good_header(10, u32::MAX);
+    assert_eq!(reason_of(&h, 10), Reason::TOO_LARGE);
+    // The maximum itself is fine.
+    let h = good_header(MAX_WIDTH, MAX_HEIGHT);
+    assert_eq!(h.validate(MAX_PIXELS), Ok(()));
+}
+
+#[test]
+fn length_must_be_width_times_height() {
+    let h = good_header(640, 480);
+    assert_eq!(
+        h.validate(640 * 480 - 1),
+        Err(BadFrameReason::LengthMismatch {
+            expected: 640 * 480,
+            actual: 640 * 480 - 1
+        })
+    );
+    assert_eq!(reason_of(&h, 640 * 480 + 1), Reason::LENGTH_MISMATCH);
+    assert_eq!(reason_of(&h, 0), Reason::LENGTH_MISMATCH);
+}
+
+#[test]
+fn intrinsics_must_be_finite_and_focal_lengths_positive() {
+    let cases: [fn(&mut FrameHeader); 7] = [
+        |h| h.fx = f64::NAN,
+        |h| h.fy = f64::INFINITY,
+        |h| h.fx = 0.0,
+        |h| h.fy = -587.07,
+        |h| h.cx = f64::NAN,
+        |h| h.cy = f64::NEG_INFINITY,
+        |h| h.set_intrinsics(0.0, 0.0, 0.0, 0.0),
+    ];
+    for set in cases {
+        let mut h = good_header(4, 4);
+        set(&mut h);
+        assert_eq!(reason_of(&h, 16), Reason::BAD_INTRINSICS, "{h:?}");
+    }
+    // Unset intrinsics (the default) are rejected, not silently used.
+    let h = FrameHeader {
+        width: 4,
+        height: 4,
+        ..FrameHeader::default()
+    };
+    assert_eq!(reason_of(&h, 16), Reason::BAD_INTRINSICS);
+}
+
+#[test]
+fn depth_unit_must_be_finite_and_positive() {
+    for unit in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+        let mut h = good_header(4, 4);
+        h.depth_unit_mm = unit;
+        assert_eq!(reason_of(&h, 16), Reason::BAD_DEPTH_UNIT, "unit {unit}");
+    }
+    let mut h = good_header(4, 4);
+    h.depth_unit_mm = 0.125;
+    assert_eq!(h.validate(16), Ok(()));
+}
+
+#[test]
+fn hints_are_checked() {
+    let good = [
+        HandHint::none(),
+        HandHint::com_uvd(320.0, 240.0, 450.0),
+        HandHint::bounding_box(10.0, 20.0, 110.0, 140.0),
+    ];
+    for hint in good {
+        let mut h = good_header(4, 4);
+        h.hint = hint;
+        assert_eq!(h.validate(16), Ok(()), "{hint:?}");
+    }
+    let bad = [
+        HandHint {
+            kind: HintKind(7),
+            values: [0.0; 4],
+        },
+        HandHint::com_uvd(f32::NAN, 240.0, 450.0),
+        HandHint::com_uvd(320.0, 240.0, 0.0),
+        HandHint::bounding_box(10.0, 20.0, 10.0, 140.0),
+        HandHint::bounding_box(10.0, 200.0, 110.0, 140.0),
+        HandHint::bounding_box(10.0, 20.0, f32::INFINITY, 140.0),
+    ];
+    for hint in bad {
+        let mut h = good_header(4, 4);
+        h.hint = hint;
+        assert_eq!(reason_of(&h, 16), Reason::BAD_HINT, "{hint:?}");
+    }
+    assert_eq!(
+        HandHint::com_uvd(1.0, 2.0, 3.0).get(),
+        Ok(Some(Hint::ComUvd {
+            u: 1.0,
+            v: 2.0,
+            depth_mm: 3.0
+        }))
+    );
+}
+
+#[test]
+fn ground_truth_is_checked() {
+    let mut h = good_header(4, 4);
+    h.ground_truth = GroundTruth::new([[1.0, 2.0, 300.0]; 21]);
+    assert_eq!(h.validate(16), Ok(()));
+    assert_eq!(h.ground_truth().map(|j| j[0]), Some([1.0, 2.0, 300.0]));
+
+    h.ground_truth.joints[20][2] = f32::NAN;
+    assert_eq!(reason_of(&h, 16), Reason::BAD_GROUND_TRUTH);
+
+    let mut h = good_header(4, 4);
+    h.ground_truth.present = 2;
+    assert_eq!(reason_of(&h, 16), Reason::BAD_GROUND_TRUTH);
+    assert_eq!(h.ground_truth(), None);
+}
+
+#[test]
+fn all_zero_depth_is_its_own_check() {
+    let h = good_header(4, 4);
+    let zeros = [0u16; 16];
+    assert_eq!(h.validate(zeros.len()), Ok(()), "the header alone is fine");
+    assert_eq!(h.validate_frame(&zeros), Err(BadFrameReason::AllZeroDepth));
+    assert_eq!(
+        FrameHeader::check_depth(&zeros).map_err(|e| e.reason()),
+        Err(Reason::ALL_ZERO_DEPTH)
+    );
+    let mut one = zeros;
+    one[15] = 1;
+    assert_eq!(h.validate_frame(&one), Ok(()));
+}
+
+#[test]
+fn every_rejection_text_fits_the_wire_field_uncut() {
+    let extremes = [
+        BadFrameReason::WireVersion { found: u32::MAX },
+        BadFrameReason::ZeroSize {
+            width: u32::MAX,
+            height: 0,
+        },
+        BadFrameReason::TooLarge {
+            width: u32::MAX,
+            height: u32::MAX,
+        },
+        BadFrameReason::LengthMismatch {
+            expected: u64::MAX,
+            actual: usize::MAX,
+        },
+        BadFrameReason::BadIntrinsics {
+            fx: -f32::MAX,
+            fy: f32::MIN_POSITIVE,
+            cx: f32::NAN,
+            cy: f32::NEG_INFINITY,
+        },
+        BadFrameReason::BadDepthUnit { value: -f32::MAX },
+        BadFrameReason::BadHint { kind: u32::MAX },
+        BadFrameReason::BadGroundTruth { present: u32::MAX },
+        BadFrameReason::AllZeroDepth,
+    ];
+    for why in extremes {
+        let text = why.to_string();
+        assert!(
+            text.len() < REASON_TEXT_LEN,
+            "{text:?} is {} bytes",
+            text.len()
+        );
+        let r = PoseResult::bad_frame(&FrameHeader::default(), 5, &why);
+        assert_eq!(r.reason_text(), text);
+        assert_eq!(r.reason, why.reason());
+        assert_eq!(r.status, Status::BAD_FRAME);
+        assert_eq!(why.reason().status(), Some(Status::BAD_FRAME));
+    }
+}
+
+#[test]
+fn status_round_trips_and_unknown_codes_are_data() {
+    for (i, s) in Status::ALL.iter().enumerate() {
+        assert_eq!(s.0, i as u32, "codes are dense");
+        assert!(s.is_known());
+        assert_eq!(Status::from_name(s.name()), Some(*s));
+        assert_eq!(Status(s.0), *s);
+        assert_eq!(s.to_string(), s.name());
+    }
+    let future = Status(99);
+    assert!(!future.is_known());
+    assert_eq!(future.name(), "unknown");
+    assert_eq!(future.to_string(), "unknown(99)");
+    assert_eq!(Status::from_name("unknown"), None);
+}
+
+#[test]
+fn reasons_round_trip_and_belong_to_one_status() {
+    let mut seen = std::collections::HashSet::new();
+    for r in Reason::ALL {
+        assert!(seen.insert(r.0), "duplicate code {}", r.0);
+        assert!(r.is_known());
+        assert_eq!(Reason::from_name(r.name()), Some(r));
+        assert!(r.status().is_some(), "{r} has no family");
+    }
+    assert_eq!(Reason::NONE.status(), Some(Status::OK));
+    assert_eq!(Reason::OVER_BUDGET.status(), Some(Status::LATE));
+    assert_eq!(Reason::NOTHING_IN_RANGE.status(), Some(Status::NO_HAND));
+    assert_eq!(
+        Reason::NON_FINITE_OUTPUT.status(),
+        Some(Status::MODEL_ERROR)
+    );
+    // A newer peer's code still tells its family.
+    assert_eq!(Reason(177).status(), Some(Status::BAD_FRAME));
+    assert!(!Reason(177).is_known());
+    assert_eq!(Reason(177).to_string(), "unknown(177)");
+    assert_eq!(Reason(9000).status(), None);
+}
+
+#[test]
+fn results_carry_status_and_reason_across_a_byte_copy() {
+    // What a peer reads is the bytes: copy through a byte buffer as shared memory would.
+    let mut r = PoseResult::for_frame(&good_header(4, 4), 42);
+    r.set_status(
+        Status::LATE,
+        Reason::OVER_BUDGET,
+        "age 31.2 ms > budget 30 ms",
+    );
+    let bytes: [u8; std::mem::size_of::<PoseResult>()] =
+        // SAFETY: PoseResult is repr(C), Copy and has no padding (tests/layout.rs).
+        unsafe { std::mem::transmute(r) };
+    // SAFETY: every bit pattern is a valid PoseResult: only integers, floats and u8 arrays.
+    let back: PoseResult = unsafe { std::mem::transmute(bytes) };
+    assert_eq!(back.status, Status::LATE);
+    assert_eq!(back.reason, Reason::OVER_BUDGET);
+    assert_eq!(back.reason_text(), "age 31.2 ms > budget 30 ms");
+    assert_eq!(back.received_ns, 42);
+}
+
+#[test]
+fn reason_text_is_cut_at_a_char_boundary_and_survives_garbage() {
+    let mut r = PoseResult::default();
+    let long = "é".repeat(40); // 80 bytes
+    r.set_reason_text(&long);
+    assert_eq!(r.reason_text(), "é".repeat(31)); // 62 bytes: 63 would split a char
+    assert_eq!(r.reason_text[63], 0, "always NUL-terminated");
+
+    r.reason_text = [b'a'; REASON_TEXT_LEN];
+    assert_eq!(
+        r.reason_text().len(),
+        REASON_TEXT_LEN,
+        "a peer may fill all 64"
+    );
+    r.reason_text[3] = 0xFF;
+    assert_eq!(r.reason_text(), "aaa", "invalid UTF-8 ends the text");
+}
+
+#[test]
+fn a_status_other_than_ok_clears_the_pose() {
+    let mut r = PoseResult {
+        has_pose: 1,
+        ..PoseResult::default()
+    };
+    assert!(r.pose().is_some());
+    r.set_status(
+        Status::MODEL_ERROR,
+        Reason::NON_FINITE_OUTPUT,
+        "NaN in ParamNet",
+    );
+    assert_eq!(r.has_pose, 0);
+    assert!(r.pose().is_none());
+    assert_eq!(r.age_ns(10), 10);
+}
+
+#[test]
+fn stats_count_by_status_with_an_overflow_slot() {
+    let mut s = Stats::default();
+    s.count_out(Status::OK);
+    s.count_out(Status::OK);
+    s.count_out(Status::LATE);
+    s.count_out(Status(12));
+    assert_eq!(s.out(Status::OK), 2);
+    assert_eq!(s.out(Status::LATE), 1);
+    assert_eq!(s.frames_out[STATS_STATUS_SLOTS - 1], 1);
+    assert_eq!(s.frames_out_total(), 4);
+}

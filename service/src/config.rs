@@ -1,0 +1,536 @@
+//! The service's configuration: a TOML file (kebab-case keys, unknown keys rejected) with one
+//! command-line override per key, checked as a whole before anything starts.
+//!
+//! ```toml
+//! model-dir = "models/default"
+//! prefix = "kinehand"
+//! streams = [0, 1]
+//! workers = 1
+//! max-batch = 16
+//! batch-window-us = 500
+//! latency-budget-ms = 20
+//! device = "cpu"          # or "cuda"
+//! torch-threads = 1
+//! spin = false
+//! stats-interval-ms = 1000
+//! # run-seconds = 30      # exit after this long (tools, tests)
+//! ```
+//!
+//! Every key is optional; [`Config::default`] holds the defaults above. Overrides from the
+//! command line ([`Overrides`]) win over the file.
+
+use std::path::{Path, PathBuf};
+use std::time::Duration;
+
+use serde::{Deserialize, Serialize};
+
+/// Most streams one service serves: each costs a subscriber, a results publisher and their
+/// shared memory.
+pub const MAX_STREAMS: usize = 64;
+/// Most worker threads.
+pub const MAX_WORKERS: usize = 64;
+/// Largest inference batch.
+pub const MAX_BATCH: usize = 256;
+/// Longest batch window (1 s: longer is never useful under any budget).
+pub const MAX_BATCH_WINDOW_US: u64 = 1_000_000;
+/// Largest latency budget (one minute).
+pub const MAX_LATENCY_BUDGET_MS: f64 = 60_000.0;
+/// Longest prefix: the longest service name it makes (`{prefix}/stream/4294967295/results`)
+/// stays within iceoryx2's 255 bytes.
+pub const MAX_PREFIX_LEN: usize = 200;
+
+/// Where the cascade runs.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize, clap::ValueEnum)]
+#[serde(rename_all = "kebab-case")]
+pub enum Device {
+    /// libtorch on the CPU.
+    #[default]
+    Cpu,
+    /// The first CUDA device (`tch::Device::Cuda(0)`); the service refuses to start without one.
+    Cuda,
+}
+
+impl std::fmt::Display for Device {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Device::Cpu => "cpu",
+            Device::Cuda => "cuda",
+        })
+    }
+}
+
+/// The whole configuration. See the [module docs](self) for the file format.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case", deny_unknown_fields, default)]
+pub struct Config {
+    /// The exported model: a folder with `manifest.json` and `cascade.pt`.
+    pub model_dir: PathBuf,
+    /// The iceoryx2 service-name prefix (`kinehand` in production; tests use unique ones).
+    pub prefix: String,
+    /// Stream ids served, each with its own frames and results services.
+    pub streams: Vec<u32>,
+    /// Inference worker threads, each with its own copy of the model.
+    pub workers: usize,
+    /// Largest batch a worker runs through the cascade at once.
+    pub max_batch: usize,
+    /// How long a worker waits for more frames after the first of a batch, µs (measured from
+    /// the first frame's arrival, so a frame that already waited is not held back further).
+    pub batch_window_us: u64,
+    /// A frame older than this (capture → the moment a worker would start on it) is answered
+    /// `late` without inference, ms.
+    pub latency_budget_ms: f64,
+    /// Where the cascade runs.
+    pub device: Device,
+    /// libtorch intra-op threads per worker.
+    pub torch_threads: usize,
+    /// Busy-poll the frame subscribers instead of sleeping on their events (lowest latency,
+    /// one core spent on polling).
+    pub spin: bool,
+    /// How often statistics are published on the stats service and logged, ms.
+    pub stats_interval_ms: u64,
+    /// Exit (cleanly, with the summary) after this many seconds; `None`: run until a signal.
+    pub run_seconds: Option<f64>,
+}
+
+impl Default for Config {
+    fn default() -> Self {
+        Config {
+            model_dir: PathBuf::from("models/default"),
+            prefix: kinehand_proto::DEFAULT_PREFIX.to_owned(),
+            streams: vec![0],
+            workers: 1,
+            max_batch: 16,
+            batch_window_us: 500,
+            latency_budget_ms: 20.0,
+            device: Device::Cpu,
+            torch_threads: 1,
+            spin: false,
+            stats_interval_ms: 1000,
+            run_seconds: None,
+        }
+    }
+}
+
+/// What is wrong with a configuration.
+#[derive(Debug, thiserror::Error)]
+pub enum ConfigError {
+    /// The file could not be read.
+    #[error("cannot read the config file {path}: {source}")]
+    Read {
+        /// The file.
+        path: PathBuf,
+        /// Why.
+        #[source]
+        source: std::io::Error,
+    },
+    /// The file is not valid TOML or has unknown keys or values of the wrong type.
+    #[error("config file {path}: {message}")]
+    Parse {
+        /// The file (`<string>` when parsed from text).
+        path: PathBuf,
+        /// toml's message, on one line.
+        message: String,
+    },
+    /// A value is out of range.
+    #[error("config: {key} = {value}: {reason}")]
+    Invalid {
+        /// The kebab-case key.
+        key: &'static str,
+        /// The value found.
+        value: String,
+        /// What it must be.
+        reason: String,
+    },
+}
+
+/// Command-line overrides, one per key; `None` keeps the file's (or the default) value.
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct Overrides {
+    /// The exported model folder (manifest.json, cascade.pt).
+    #[arg(long, value_name = "DIR")]
+    pub model_dir: Option<PathBuf>,
+    /// iceoryx2 service-name prefix.
+    #[arg(long, value_name = "PREFIX")]
+    pub prefix: Option<String>,
+    /// Stream ids, comma separated (e.g. 0,1).
+    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    pub streams: Option<Vec<u32>>,
+    /// Inference worker threads.
+    #[arg(long, value_name = "N")]
+    pub workers: Option<usize>,
+    /// Largest inference batch.
+    #[arg(long, value_name = "N")]
+    pub max_batch: Option<usize>,
+    /// Batch window, µs.
+    #[arg(long, value_name = "US")]
+    pub batch_window_us: Option<u64>,
+    /// Latency budget, ms.
+    #[arg(long, value_name = "MS")]
+    pub latency_budget_ms: Option<f64>,
+    /// cpu or cuda.
+    #[arg(long, value_name = "DEVICE")]
+    pub device: Option<Device>,
+    /// libtorch intra-op threads per worker.
+    #[arg(long, value_name = "N")]
+    pub torch_threads: Option<usize>,
+    /// Busy-poll instead of event waits (`--spin`, or `--spin false`).
+    #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
+    pub spin: Option<bool>,
+    /// Stats interval, ms.
+    #[arg(long, value_name = "MS")]
+    pub stats_interval_ms: Option<u64>,
+    /// Exit after this many seconds.
+    #[arg(long, value_name = "S")]
+    pub run_seconds: Option<f64>,
+}
+
+/// The command line of `kinehand-service`.
+#[derive(Debug, Clone, clap::Parser)]
+#[command(
+    name = "kinehand-service",
+    version,
+    about = "The kinehand hand-tracking service: depth frames in over iceoryx2, hand poses out"
+)]
+pub struct Cli {
+    /// A TOML config file (kebab-case keys, see the crate docs); flags override it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Overrides of the config file's keys.
+    #[command(flatten)]
+    pub overrides: Overrides,
+}
+
+impl Cli {
+    /// The configuration this command line asks for: the file (or the defaults), then the
+    /// overrides, validated.
+    pub fn config(&self) -> Result<Config, ConfigError> {
+        let base = match &self.config {
+            Some(path) => Config::from_file(path)?,
+            None => Config::default(),
+        };
+        let config = base.with_overrides(&self.overrides);
+        config.validate()?;
+        Ok(config)
+    }
+}
+
+impl Config {
+    /// Parses TOML text (not validated: see [`Config::validate`]).
+    pub fn from_toml(text: &str) -> Result<Config, ConfigError> {
+        Self::parse(text, Path::new("<string>"))
+    }
+
+    /// Reads and parses a TOML file (not validated).
+    pub fn from_file(path: &Path) -> Result<Config, ConfigError> {
+        let text = std::fs::read_to_string(path).map_err(|source| ConfigError::Read {
+            path: path.to_owned(),
+            source,
+        })?;
+        Self::parse(&text, path)
+    }
+
+    fn parse(text: &str, path: &Path) -> Result<Config, ConfigError> {
+        toml::from_str(text).map_err(|e| {
+            let place = e.span().map(|span| {
+                let before = &text[..span.start.min(text.len())];
+                let line = before.matches('\n').count() + 1;
+                let column = before.len() - before.rfind('\n').map_or(0, |i| i + 1) + 1;
+                format!("line {line}, column {column}: ")
+            });
+            ConfigError::Parse {
+                path: path.to_owned(),
+                message: format!("{}{}", place.unwrap_or_default(), one_line(e.message())),
+            }
+        })
+    }
+
+    /// This configuration with the overrides that are set applied.
+    pub fn with_overrides(mut self, o: &Overrides) -> Config {
+        fn set<T: Clone>(dst: &mut T, src: &Option<T>) {
+            if let Some(v) = src {
+                *dst = v.clone();
+            }
+        }
+        set(&mut self.model_dir, &o.model_dir);
+        set(&mut self.prefix, &o.prefix);
+        set(&mut self.streams, &o.streams);
+        set(&mut self.workers, &o.workers);
+        set(&mut self.max_batch, &o.max_batch);
+        set(&mut self.batch_window_us, &o.batch_window_us);
+        set(&mut self.latency_budget_ms, &o.latency_budget_ms);
+        set(&mut self.device, &o.device);
+        set(&mut self.torch_threads, &o.torch_threads);
+        set(&mut self.spin, &o.spin);
+        set(&mut self.stats_interval_ms, &o.stats_interval_ms);
+        if o.run_seconds.is_some() {
+            self.run_seconds = o.run_seconds;
+        }
+        self
+    }
+
+    /// Checks every value; the first problem found is the error.
+    pub fn validate(&self) -> Result<(), ConfigError> {
+        let invalid = |key: &'static str, value: String, reason: &str| {
+            Err(ConfigError::Invalid {
+                key,
+                value,
+                reason: reason.to_owned(),
+            })
+        };
+        if self.model_dir.as_os_str().is_empty() {
+            return invalid("model-dir", "\"\"".into(), "must name a folder");
+        }
+        let p = &self.prefix;
+        if p.is_empty() || p.len() > MAX_PREFIX_LEN {
+            return invalid(
+                "prefix",
+                format!("{p:?}"),
+                &format!("must be 1 to {MAX_PREFIX_LEN} bytes long"),
+            );
+        }
+        if p.chars().any(|c| c.is_control() || c.is_whitespace()) {
+            return invalid(
+                "prefix",
+                format!("{p:?}"),
+                "must not hold whitespace or control characters",
+            );
+        }
+        let s = &self.streams;
+        if s.is_empty() || s.len() > MAX_STREAMS {
+            return invalid(
+                "streams",
+                format!("{s:?}"),
+                &format!("must list 1 to {MAX_STREAMS} stream ids"),
+            );
+        }
+        let mut sorted = s.clone();
+        sorted.sort_unstable();
+        if sorted.windows(2).any(|w| w[0] == w[1]) {
+            return invalid("streams", format!("{s:?}"), "stream ids must be distinct");
+        }
+        if !(1..=MAX_WORKERS).contains(&self.workers) {
+            return invalid(
+                "workers",
+                self.workers.to_string(),
+                &format!("must be 1 to {MAX_WORKERS}"),
+            );
+        }
+        if !(1..=MAX_BATCH).contains(&self.max_batch) {
+            return invalid(
+                "max-batch",
+                self.max_batch.to_string(),
+                &format!("must be 1 to {MAX_BATCH}"),
+            );
+        }
+        if self.batch_window_us > MAX_BATCH_WINDOW_US {
+            return invalid(
+                "batch-window-us",
+                self.batch_window_us.to_string(),
+                &format!("must be at most {MAX_BATCH_WINDOW_US}"),
+            );
+        }
+        let b = self.latency_budget_ms;
+        if !(b.is_finite() && b > 0.0 && b <= MAX_LATENCY_BUDGET_MS) {
+            return invalid(
+                "latency-budget-ms",
+                b.to_string(),
+                &format!("must be above 0 and at most {MAX_LATENCY_BUDGET_MS}"),
+            );
+        }
+        if !(1..=256).contains(&self.torch_threads) {
+            return invalid(
+                "torch-threads",
+                self.torch_threads.to_string(),
+                "must be 1 to 256",
+            );
+        }
+        if !(10..=3_600_000).contains(&self.stats_interval_ms) {
+            return invalid(
+                "stats-interval-ms",
+                self.stats_interval_ms.to_string(),
+                "must be 10 to 3600000",
+            );
+        }
+        if let Some(r) = self.run_seconds {
+            if !(r.is_finite() && r > 0.0) {
+                return invalid("run-seconds", r.to_string(), "must be above 0");
+            }
+        }
+        Ok(())
+    }
+
+    /// The latency budget in ns.
+    pub fn latency_budget_ns(&self) -> u64 {
+        (self.latency_budget_ms * 1e6) as u64
+    }
+
+    /// The batch window.
+    pub fn batch_window(&self) -> Duration {
+        Duration::from_micros(self.batch_window_us)
+    }
+
+    /// Capacity of the queue in front of the workers: `4 × max-batch × workers` frames.
+    pub fn queue_capacity(&self) -> usize {
+        4 * self.max_batch * self.workers
+    }
+}
+
+/// Error text of a library (toml, tch) on one line.
+pub(crate) fn one_line(text: &str) -> String {
+    text.split('\n')
+        .map(str::trim)
+        .filter(|l| !l.is_empty())
+        .collect::<Vec<_>>()
+        .join(" ")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use clap::Parser;
+
+    fn parse_cli(args: &[&str]) -> Cli {
+        Cli::try_parse_from(std::iter::once("kinehand-service").chain(args.iter().copied()))
+            .expect("parses")
+    }
+
+    #[test]
+    fn kebab_case_keys_parse_and_unset_keys_take_the_defaults() {
+        let c = Config::from_toml(
+            r#"
+            model-dir = "/m"
+            streams = [0, 3]
+            max-batch = 8
+            batch-window-us = 250
+            latency-budget-ms = 12.5
+            device = "cuda"
+            torch-threads = 2
+            spin = true
+            stats-interval-ms = 500
+            run-seconds = 3
+            "#,
+        )
+        .unwrap();
+        c.validate().unwrap();
+        assert_eq!(c.model_dir, PathBuf::from("/m"));
+        assert_eq!(c.streams, vec![0, 3]);
+        assert_eq!(c.max_batch, 8);
+        assert_eq!(c.batch_window_us, 250);
+        assert_eq!(c.latency_budget_ms, 12.5);
+        assert_eq!(c.device, Device::Cuda);
+        assert_eq!(c.torch_threads, 2);
+        assert!(c.spin);
+        assert_eq!(c.stats_interval_ms, 500);
+        assert_eq!(c.run_seconds, Some(3.0));
+        // Unset: defaults.
+        assert_eq!(c.prefix, "kinehand");
+        assert_eq!(c.workers, 1);
+        // An integer budget is fine too.
+        let c = Config::from_toml("latency-budget-ms = 20").unwrap();
+        assert_eq!(c.latency_budget_ms, 20.0);
+        assert_eq!(Config::from_toml("").unwrap(), Config::default());
+        Config::default().validate().unwrap();
+    }
+
+    #[test]
+    fn unknown_keys_and_snake_case_are_rejected() {
+        for text in ["max_batch = 4", "workerz = 2", "[section]\nworkers = 2"] {
+            let e = Config::from_toml(text).unwrap_err();
+            assert!(matches!(e, ConfigError::Parse { .. }), "{text}: {e}");
+            assert!(!e.to_string().contains('\n'), "one line: {e}");
+        }
+        let e = Config::from_toml("max_batch = 4").unwrap_err().to_string();
+        assert!(e.contains("max_batch"), "{e}");
+        // Wrong types too.
+        assert!(Config::from_toml("workers = \"two\"").is_err());
+        assert!(Config::from_toml("device = \"tpu\"").is_err());
+        assert!(Config::from_toml("streams = [-1]").is_err());
+    }
+
+    #[test]
+    fn invalid_values_are_rejected_with_the_key() {
+        let cases: &[(&str, &str)] = &[
+            ("streams = []", "streams"),
+            ("streams = [1, 1]", "streams"),
+            ("workers = 0", "workers"),
+            ("max-batch = 0", "max-batch"),
+            ("max-batch = 100000", "max-batch"),
+            ("batch-window-us = 5000000", "batch-window-us"),
+            ("latency-budget-ms = 0", "latency-budget-ms"),
+            ("latency-budget-ms = -3", "latency-budget-ms"),
+            ("latency-budget-ms = nan", "latency-budget-ms"),
+            ("torch-threads = 0", "torch-threads"),
+            ("stats-interval-ms = 1", "stats-interval-ms"),
+            ("run-seconds = 0", "run-seconds"),
+            ("prefix = \"\"", "prefix"),
+            ("prefix = \"a b\"", "prefix"),
+            ("model-dir = \"\"", "model-dir"),
+        ];
+        for (text, key) in cases {
+            let c = Config::from_toml(text).unwrap();
+            match c.validate() {
+                Err(ConfigError::Invalid { key: k, .. }) => assert_eq!(k, *key, "{text}"),
+                other => panic!("{text}: {other:?}"),
+            }
+        }
+        let long = format!("prefix = \"{}\"", "p".repeat(MAX_PREFIX_LEN + 1));
+        assert!(Config::from_toml(&long).unwrap().validate().is_err());
+    }
+
+    #[test]
+    fn command_line_overrides_win_over_the_file() {
+        let dir =
+            std::env::temp_dir().join(format!("kinehand-service-config-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let file = dir.join("service.toml");
+        std::fs::write(
+            &file,
+            "model-dir = \"/from-file\"\nworkers = 3\nstreams = [5]\nspin = true\nmax-batch = 4\n",
+        )
+        .unwrap();
+        let cli = parse_cli(&[
+            "--config",
+            file.to_str().unwrap(),
+            "--workers",
+            "2",
+            "--streams",
+            "0,1",
+            "--spin",
+            "false",
+            "--latency-budget-ms",
+            "7.5",
+            "--device",
+            "cpu",
+            "--run-seconds",
+            "2",
+        ]);
+        let c = cli.config().unwrap();
+        assert_eq!(
+            c.model_dir,
+            PathBuf::from("/from-file"),
+            "kept from the file"
+        );
+        assert_eq!(c.max_batch, 4, "kept from the file");
+        assert_eq!(c.workers, 2);
+        assert_eq!(c.streams, vec![0, 1]);
+        assert!(!c.spin);
+        assert_eq!(c.latency_budget_ms, 7.5);
+        assert_eq!(c.run_seconds, Some(2.0));
+        // A bare --spin means true; the overrides are validated like the file.
+        let c = parse_cli(&["--spin", "--model-dir", "/m"])
+            .config()
+            .unwrap();
+        assert!(c.spin);
+        assert_eq!(c.model_dir, PathBuf::from("/m"));
+        assert!(matches!(
+            parse_cli(&["--workers", "0"]).config(),
+            Err(ConfigError::Invalid { key: "workers", .. })
+        ));
+        // A missing file names itself.
+        let e = parse_cli(&["--config", "/nonexistent/k.toml"])
+            .config()
+            .unwrap_err();
+        assert!(e.to_string().contains("/nonexistent/k.toml"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,479 @@
+//! `kinehand-service`: the realtime hand-tracking service (SPEC §7).
+//!
+//! Depth frames come in over iceoryx2 shared memory (one frames service per stream), hand
+//! poses go out (one results service per stream, one stats service), every frame answered
+//! exactly once and in frame order per stream.
+//!
+//! ```text
+//!              ┌──────────┐  jobs (bounded, pooled frame buffers)  ┌───────────┐
+//!  frames ───▶ │ receiver │ ─────────────────────────────────────▶ │ worker ×N │
+//!  (WaitSet)   └──────────┘                                        └───────────┘
+//!                   │ bad-frame / late (queue full)                      │ ok / late (budget) /
+//!                   ▼                                                    ▼ no-hand / model-error
+//!              ┌────────────────────────────────────────────────────────────┐
+//!              │ publisher: reorder per stream → results; histograms → stats │
+//!              └────────────────────────────────────────────────────────────┘
+//! ```
+//!
+//! - the receiver thread (`receiver.rs`): waits on every stream's frames event (iceoryx2 `WaitSet`,
+//!   or busy-polls with `spin`), stamps the received time, validates, copies the pixels into
+//!   a pooled buffer and releases the sample at once; a malformed frame is answered
+//!   `bad-frame`, a frame that finds the worker queue full `late`, so nothing ever waits in
+//!   shared memory long enough to be overwritten.
+//! - the workers (`worker.rs`): dynamic batching within a window, the latency budget (a frame
+//!   older than the budget when a worker would start on it is answered `late` without
+//!   inference), localization from the hint / the stream's last pose / automatically,
+//!   pre-processing, the cascade ([`kinehand_estimator`]), the result.
+//! - the publisher thread (`publisher.rs`): a reorder buffer per stream, the published time, the
+//!   hdrhistogram latencies per stage and end to end, [`kinehand_proto::Stats`] every
+//!   interval, the [`Summary`] at exit.
+//!
+//! [`Service::start`] loads the models (a missing, corrupt or mismatched one fails here, before
+//! any port exists) and starts the threads; [`run`] is the whole program: start, print
+//! `ready`, serve until SIGINT/SIGTERM or `run-seconds`, drain, return the summary.
+//!
+//! Allocation: the frame path allocates nothing of its own in steady state (frame buffers
+//! come from a free list, results are fixed-size values in bounded channels, reorder rings
+//! and histograms keep their memory). What still allocates per batch is inside the estimator
+//! and libtorch (the input tensor, the module's intermediate tensors, the output copies) and
+//! one `Vec` per wake inside iceoryx2's `WaitSet`.
+
+pub mod config;
+mod publisher;
+mod receiver;
+pub mod stats;
+mod worker;
+
+use std::fmt;
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::{Arc, Mutex};
+use std::thread::JoinHandle;
+use std::time::{Duration, Instant};
+
+use iceoryx2::prelude::Node;
+use kinehand_client::transport::{self, FrameReceiver, Ipc, ResultSender, StatsSender};
+use kinehand_data::preprocess::{CubeConfig, CubeFrame};
+use kinehand_estimator::{Estimate, Estimator, EstimatorOptions, INPUT_LEN};
+use kinehand_proto::{monotonic_ns, REASON_TEXT_LEN};
+use tracing::{info, warn};
+
+pub use config::{Cli, Config, ConfigError, Device, Overrides};
+pub use stats::Summary;
+
+/// What can stop the service from starting or running.
+#[derive(Debug, thiserror::Error)]
+pub enum ServiceError {
+    /// The configuration is invalid.
+    #[error(transparent)]
+    Config(#[from] ConfigError),
+    /// The model could not be loaded (missing, corrupt, mismatched, or its warm-up failed).
+    #[error("cannot load the model from {dir}: {message}")]
+    Model {
+        /// The configured model folder.
+        dir: PathBuf,
+        /// The estimator's error, on one line.
+        message: String,
+    },
+    /// The configured device is not there.
+    #[error("device {device}: {message}")]
+    Device {
+        /// The device asked for.
+        device: Device,
+        /// What is wrong.
+        message: String,
+    },
+    /// iceoryx2 failed (node, services, ports, WaitSet).
+    #[error("transport: {0}")]
+    Transport(String),
+    /// A thread could not be started or ended abnormally.
+    #[error("{0}")]
+    Thread(String),
+}
+
+impl ServiceError {
+    /// The process exit code: 2 for what the user must fix before a start can succeed
+    /// (configuration, model, device), 1 for failures while running.
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            ServiceError::Config(_) | ServiceError::Model { .. } | ServiceError::Device { .. } => 2,
+            ServiceError::Transport(_) | ServiceError::Thread(_) => 1,
+        }
+    }
+}
+
+/// Counters shared by the threads.
+#[derive(Debug, Default)]
+pub(crate) struct Counters {
+    pub frames_in: AtomicU64,
+    pub frames_gap: AtomicU64,
+    pub batches: AtomicU64,
+    pub receive_errors: AtomicU64,
+    pub by_hint: AtomicU64,
+    pub by_tracking: AtomicU64,
+    pub by_automatic: AtomicU64,
+}
+
+/// A reason text built without allocating: at most 63 bytes (the wire limit), cut at a
+/// character boundary, control characters (newlines of libtorch messages) as spaces.
+pub(crate) struct TextBuf {
+    buf: [u8; REASON_TEXT_LEN - 1],
+    len: usize,
+}
+
+impl TextBuf {
+    pub fn new() -> Self {
+        TextBuf {
+            buf: [0; REASON_TEXT_LEN - 1],
+            len: 0,
+        }
+    }
+
+    pub fn as_str(&self) -> &str {
+        std::str::from_utf8(&self.buf[..self.len]).unwrap_or("")
+    }
+}
+
+impl fmt::Write for TextBuf {
+    fn write_str(&mut self, s: &str) -> fmt::Result {
+        for c in s.chars() {
+            let c = if c.is_control() { ' ' } else { c };
+            let mut tmp = [0u8; 4];
+            let bytes = c.encode_utf8(&mut tmp).as_bytes();
+            if self.len + bytes.len() > self.buf.len() {
+                // Full: the rest is cut, which is not an error for a reason text.
+                return Ok(());
+            }
+            self.buf[self.len..self.len + bytes.len()].copy_from_slice(bytes);
+            self.len += bytes.len();
+        }
+        Ok(())
+    }
+}
+
+/// The first line of an error message (libtorch appends its C++ stack to the first line).
+fn first_line(text: &str) -> &str {
+    text.lines().next().unwrap_or("").trim_end()
+}
+
+/// The service; see [`Service::start`].
+pub struct Service;
+
+/// A running service: its threads and the flag that stops them.
+pub struct ServiceHandle {
+    stop: Arc<AtomicBool>,
+    counters: Arc<Counters>,
+    receiver: Option<JoinHandle<Result<(), ServiceError>>>,
+    workers: Vec<JoinHandle<()>>,
+    publisher: Option<JoinHandle<Summary>>,
+    // Dropped after the threads are joined (their ports belong to it).
+    _node: Option<Node<Ipc>>,
+}
+
+fn spawn<T: Send + 'static>(
+    name: String,
+    f: impl FnOnce() -> T + Send + 'static,
+) -> Result<JoinHandle<T>, ServiceError> {
+    std::thread::Builder::new()
+        .name(name.clone())
+        .spawn(f)
+        .map_err(|e| ServiceError::Thread(format!("cannot start thread {name}: {e}")))
+}
+
+fn transport_error(what: &str) -> impl FnOnce(kinehand_client::Error) -> ServiceError + '_ {
+    move |e| ServiceError::Transport(format!("{what}: {e}"))
+}
+
+/// Batch sizes run once per worker after loading, so the first frames do not pay for
+/// libtorch's first-run work at the sizes batching will use.
+fn warm_up(estimator: &mut Estimator, max_batch: usize) -> kinehand_estimator::Result<()> {
+    let frame = CubeFrame::new(
+        nalgebra::Vector3::new(0.0, 0.0, 500.0),
+        CubeConfig::default(),
+    )
+    .expect("a valid centre");
+    let images = vec![1.0f32; max_batch * INPUT_LEN];
+    let frames = vec![frame; max_batch];
+    let mut out = vec![Estimate::default(); max_batch];
+    let mut sizes = vec![1, 2, max_batch / 2, max_batch];
+    sizes.retain(|&n| n >= 1 && n <= max_batch);
+    sizes.dedup();
+    for _ in 0..2 {
+        for &n in &sizes {
+            estimator.estimate(&images[..n * INPUT_LEN], &frames[..n], &mut out[..n])?;
+        }
+    }
+    Ok(())
+}
+
+impl Service {
+    /// Validates `config`, loads one estimator per worker, opens the iceoryx2 services
+    /// (after cleaning up dead nodes) and starts the receiver, worker and publisher threads.
+    /// A model that cannot be loaded fails here, before any port exists.
+    pub fn start(config: Config) -> Result<ServiceHandle, ServiceError> {
+        config.validate()?;
+        let started_ns = monotonic_ns();
+        let device = match config.device {
+            Device::Cpu => tch::Device::Cpu,
+            Device::Cuda => {
+                if !tch::Cuda::is_available() {
+                    return Err(ServiceError::Device {
+                        device: Device::Cuda,
+                        message: "libtorch sees no CUDA device (or was built without CUDA)".into(),
+                    });
+                }
+                tch::Device::Cuda(0)
+            }
+        };
+        tch::set_num_threads(config.torch_threads as i32);
+
+        // Dead nodes: creating a node removes them; the explicit pass reports what is left.
+        let dead_before = transport::dead_node_pids().unwrap_or_default();
+        let node = transport::node("kinehand-service").map_err(transport_error("node"))?;
+        let (cleaned, failed) = transport::cleanup_dead_nodes(&node);
+        if !dead_before.is_empty() || cleaned > 0 || failed > 0 {
+            info!(
+                "dead-node clean-up: {} dead iceoryx2 node(s) found (pids {:?}); removed at node creation, {cleaned} more by the explicit pass, {failed} failed",
+                dead_before.len(),
+                dead_before
+            );
+        }
+
+        let load = |i: usize| -> Result<Estimator, ServiceError> {
+            let options = EstimatorOptions {
+                device,
+                warmup_batch: config.max_batch.min(8),
+            };
+            let model_error = |e: kinehand_estimator::EstimatorError| ServiceError::Model {
+                dir: config.model_dir.clone(),
+                message: first_line(&e.to_string()).to_owned(),
+            };
+            let mut e = Estimator::load(&config.model_dir, options).map_err(model_error)?;
+            warm_up(&mut e, config.max_batch).map_err(model_error)?;
+            if i == 0 {
+                info!(
+                    "model {} ({}) from {}",
+                    e.manifest().name,
+                    e.manifest().variant.title(),
+                    config.model_dir.display()
+                );
+            }
+            Ok(e)
+        };
+        let estimators = (0..config.workers)
+            .map(load)
+            .collect::<Result<Vec<_>, _>>()?;
+
+        let mut streams = Vec::with_capacity(config.streams.len());
+        let mut senders = Vec::with_capacity(config.streams.len());
+        for (idx, &id) in config.streams.iter().enumerate() {
+            let frames = FrameReceiver::new(&node, &config.prefix, id)
+                .map_err(transport_error("frames subscriber"))?;
+            streams.push(receiver::Stream::new(idx, id, frames));
+            senders.push(
+                ResultSender::new(&node, &config.prefix, id)
+                    .map_err(transport_error("results publisher"))?,
+            );
+        }
+        let stats_sender =
+            StatsSender::new(&node, &config.prefix).map_err(transport_error("stats publisher"))?;
+
+        let queue = config.queue_capacity();
+        let in_flight = queue + config.workers * config.max_batch + 2;
+        let (jobs_tx, jobs_rx) = crossbeam_channel::bounded(queue);
+        let (pool_tx, pool_rx) = crossbeam_channel::bounded(in_flight);
+        let (answers_tx, answers_rx) = crossbeam_channel::bounded(in_flight + 1024);
+        let stop = Arc::new(AtomicBool::new(false));
+        let counters = Arc::new(Counters::default());
+        let tracks: worker::Tracks = Arc::new(
+            (0..config.streams.len())
+                .map(|_| Mutex::new(None))
+                .collect(),
+        );
+
+        let budget_ns = config.latency_budget_ns();
+        let publisher = publisher::PublisherThread {
+            senders,
+            stats: stats_sender,
+            answers: answers_rx,
+            counters: Arc::clone(&counters),
+            stream_ids: config.streams.clone(),
+            workers: config.workers as u32,
+            interval: Duration::from_millis(config.stats_interval_ms),
+            stall_limit: Duration::from_nanos(budget_ns.saturating_mul(3))
+                .max(Duration::from_secs(5)),
+            started_ns,
+        };
+        let publisher = spawn("kh-publisher".into(), move || publisher.run())?;
+
+        let mut workers = Vec::with_capacity(config.workers);
+        for (id, estimator) in estimators.into_iter().enumerate() {
+            let w = worker::Worker {
+                id,
+                estimator,
+                jobs: jobs_rx.clone(),
+                pool: pool_tx.clone(),
+                answers: answers_tx.clone(),
+                tracks: Arc::clone(&tracks),
+                counters: Arc::clone(&counters),
+                max_batch: config.max_batch,
+                batch_window_ns: config.batch_window_us * 1000,
+                budget_ns,
+                budget_ms: config.latency_budget_ms,
+                torch_threads: config.torch_threads,
+            };
+            workers.push(spawn(format!("kh-worker-{id}"), move || w.run())?);
+        }
+        drop((jobs_rx, pool_tx));
+
+        let receiver = receiver::ReceiverThread {
+            streams,
+            jobs: jobs_tx,
+            pool: pool_rx,
+            answers: answers_tx,
+            counters: Arc::clone(&counters),
+            stop: Arc::clone(&stop),
+            spin: config.spin,
+        };
+        let receiver = spawn("kh-receiver".into(), move || receiver.run())?;
+
+        info!(
+            "serving streams {:?} under prefix {:?}: {} worker(s) × {} torch thread(s) on {}, max batch {}, window {} µs, budget {} ms, queue {} frames, {}",
+            config.streams,
+            config.prefix,
+            config.workers,
+            config.torch_threads,
+            config.device,
+            config.max_batch,
+            config.batch_window_us,
+            config.latency_budget_ms,
+            queue,
+            if config.spin { "busy-polling" } else { "event-driven (WaitSet)" },
+        );
+        Ok(ServiceHandle {
+            stop,
+            counters,
+            receiver: Some(receiver),
+            workers,
+            publisher: Some(publisher),
+            _node: Some(node),
+        })
+    }
+}
+
+impl ServiceHandle {
+    /// The flag that stops the service when set (signal handlers set it).
+    pub fn stop_flag(&self) -> Arc<AtomicBool> {
+        Arc::clone(&self.stop)
+    }
+
+    /// Asks the service to stop: no more frames are taken; what is in flight is answered.
+    pub fn request_stop(&self) {
+        self.stop.store(true, Ordering::SeqCst);
+    }
+
+    /// Whether the receiver still runs (it ends on a stop request or a transport failure).
+    pub fn is_running(&self) -> bool {
+        self.receiver.as_ref().is_some_and(|r| !r.is_finished())
+    }
+
+    /// Frames received so far, all streams.
+    pub fn frames_in(&self) -> u64 {
+        self.counters.frames_in.load(Ordering::Relaxed)
+    }
+
+    /// Stops the service (if not yet asked), waits until every frame taken in is answered,
+    /// and returns the summary.
+    pub fn join(mut self) -> Result<Summary, ServiceError> {
+        self.shutdown()
+    }
+
+    fn shutdown(&mut self) -> Result<Summary, ServiceError> {
+        self.request_stop();
+        let mut failure = None;
+        if let Some(r) = self.receiver.take() {
+            match r.join() {
+                Ok(Ok(())) => {}
+                Ok(Err(e)) => failure = Some(e),
+                Err(_) => failure = Some(ServiceError::Thread("the receiver panicked".into())),
+            }
+        }
+        for (i, w) in self.workers.drain(..).enumerate() {
+            if w.join().is_err() {
+                warn!("worker {i} panicked");
+                failure.get_or_insert(ServiceError::Thread(format!("worker {i} panicked")));
+            }
+        }
+        let summary = match self.publisher.take() {
+            Some(p) => p
+                .join()
+                .map_err(|_| ServiceError::Thread("the publisher panicked".into()))?,
+            None => return Err(ServiceError::Thread("already joined".into())),
+        };
+        let c = &self.counters;
+        info!(
+            "localized by hint {}, tracking {}, automatic {}",
+            c.by_hint.load(Ordering::Relaxed),
+            c.by_tracking.load(Ordering::Relaxed),
+            c.by_automatic.load(Ordering::Relaxed)
+        );
+        self._node.take();
+        match failure {
+            Some(e) => Err(e),
+            None => Ok(summary),
+        }
+    }
+}
+
+impl Drop for ServiceHandle {
+    fn drop(&mut self) {
+        if self.publisher.is_some() {
+            let _ = self.shutdown();
+        }
+    }
+}
+
+/// The whole program: start, print `ready` on stdout, serve until SIGINT/SIGTERM (a second
+/// one exits at once) or `run-seconds`, then drain and return the summary.
+pub fn run(config: Config) -> Result<Summary, ServiceError> {
+    let run_for = config.run_seconds.map(Duration::from_secs_f64);
+    let handle = Service::start(config)?;
+    let stop = handle.stop_flag();
+    for signal in [signal_hook::consts::SIGINT, signal_hook::consts::SIGTERM] {
+        // Registered first, so it sees the flag of an earlier signal: the second one exits.
+        signal_hook::flag::register_conditional_shutdown(signal, 1, Arc::clone(&stop))
+            .and_then(|_| signal_hook::flag::register(signal, Arc::clone(&stop)))
+            .map_err(|e| ServiceError::Thread(format!("cannot handle signal {signal}: {e}")))?;
+    }
+    println!("ready");
+    let started = Instant::now();
+    while !stop.load(Ordering::SeqCst) && handle.is_running() {
+        if run_for.is_some_and(|d| started.elapsed() >= d) {
+            info!("run-seconds reached");
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    if stop.load(Ordering::SeqCst) {
+        info!("stop requested; draining");
+    }
+    handle.join()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::fmt::Write;
+
+    #[test]
+    fn text_buf_cuts_at_63_bytes_on_a_char_boundary_and_flattens_lines() {
+        let mut t = TextBuf::new();
+        write!(t, "line one\nline two").unwrap();
+        assert_eq!(t.as_str(), "line one line two");
+        let mut t = TextBuf::new();
+        write!(t, "{}", "é".repeat(40)).unwrap();
+        assert_eq!(t.as_str().len(), 62);
+        assert!(t.as_str().chars().all(|c| c == 'é'));
+        assert_eq!(first_line("a: b\nException raised from x\n"), "a: b");
+    }
+}

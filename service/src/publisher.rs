@@ -1,0 +1,322 @@
+//! The publisher thread: every answer — from the receiver (bad frames, a full queue) and from
+//! the workers — comes here; a reorder buffer per stream publishes them strictly in arrival
+//! order, stamping the published time. It keeps the latency histograms and status counts,
+//! publishes [`Stats`] every interval and logs one line, and returns the [`Summary`] at exit.
+
+use std::collections::VecDeque;
+use std::sync::atomic::Ordering;
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossbeam_channel::{Receiver, RecvTimeoutError};
+use kinehand_client::transport::{ResultSender, StatsSender};
+use kinehand_proto::{monotonic_ns, PoseResult, Stats, Status};
+use tracing::{error, info, warn};
+
+use crate::stats::{Counts, Histograms, Summary};
+use crate::Counters;
+
+/// One frame's answer on its way to the publisher.
+pub(crate) struct Answer {
+    /// Index of the stream in the configuration's list.
+    pub stream_idx: usize,
+    /// Arrival index within the stream (the receiver's count).
+    pub arrival: u64,
+    /// The result, all but the published time.
+    pub result: PoseResult,
+}
+
+/// Restores arrival order: results wait in a ring indexed by `arrival − next` until all
+/// earlier ones are there. The ring grows to the most results in flight and then stays, so
+/// steady state allocates nothing.
+#[derive(Default)]
+pub(crate) struct Reorder {
+    next: u64,
+    ring: VecDeque<Option<PoseResult>>,
+    /// Since when the head has been missing while later results wait.
+    stalled_since: Option<Instant>,
+}
+
+impl Reorder {
+    /// Files a result; `false` for an arrival index already published or filed (a bug
+    /// elsewhere; the result is dropped).
+    pub fn insert(&mut self, arrival: u64, result: PoseResult) -> bool {
+        let Some(offset) = arrival.checked_sub(self.next) else {
+            return false;
+        };
+        let offset = offset as usize;
+        if self.ring.len() <= offset {
+            self.ring.resize(offset + 1, None);
+        }
+        if self.ring[offset].is_some() {
+            return false;
+        }
+        self.ring[offset] = Some(result);
+        true
+    }
+
+    /// The next result in order, if it is there.
+    pub fn pop(&mut self) -> Option<PoseResult> {
+        match self.ring.front() {
+            Some(Some(_)) => {
+                self.next += 1;
+                self.stalled_since = None;
+                self.ring.pop_front().flatten()
+            }
+            _ => None,
+        }
+    }
+
+    /// Results waiting behind a missing one.
+    pub fn waiting(&self) -> usize {
+        self.ring.iter().filter(|r| r.is_some()).count()
+    }
+
+    /// Gives up on the missing head (it will never come): the next result becomes the head.
+    pub fn skip(&mut self) {
+        if self.ring.pop_front().is_some() {
+            self.next += 1;
+        }
+        self.stalled_since = None;
+    }
+
+    /// Whether the head has been missing, with later results waiting, for longer than
+    /// `limit` (measured from the first call that saw it so).
+    pub fn stalled(&mut self, now: Instant, limit: Duration) -> bool {
+        if self.ring.front().is_some_and(|r| r.is_none()) && self.waiting() > 0 {
+            let since = *self.stalled_since.get_or_insert(now);
+            now.duration_since(since) > limit
+        } else {
+            self.stalled_since = None;
+            false
+        }
+    }
+}
+
+/// Everything the publisher thread needs.
+pub(crate) struct PublisherThread {
+    pub senders: Vec<ResultSender>,
+    pub stats: StatsSender,
+    pub answers: Receiver<Answer>,
+    pub counters: Arc<Counters>,
+    pub stream_ids: Vec<u32>,
+    pub workers: u32,
+    pub interval: Duration,
+    /// A missing result that holds back later ones this long is given up (only a bug can
+    /// cause it; without this a stream would stall for good).
+    pub stall_limit: Duration,
+    pub started_ns: u64,
+}
+
+struct State {
+    reorder: Vec<Reorder>,
+    interval: Histograms,
+    cumulative: Histograms,
+    counts: Counts,
+    publish_errors: u64,
+}
+
+impl PublisherThread {
+    /// Runs until every sender of answers is gone (receiver and workers ended), publishes
+    /// what is left, the last stats, and returns the summary.
+    pub fn run(self) -> Summary {
+        let mut st = State {
+            reorder: (0..self.senders.len())
+                .map(|_| Reorder::default())
+                .collect(),
+            interval: Histograms::default(),
+            cumulative: Histograms::default(),
+            counts: Counts::default(),
+            publish_errors: 0,
+        };
+        let mut last_stats = Instant::now();
+        let mut last_counts = st.counts.clone();
+        let mut last_in = 0u64;
+        loop {
+            let deadline = last_stats + self.interval;
+            let timeout = deadline.saturating_duration_since(Instant::now());
+            match self.answers.recv_timeout(timeout) {
+                Ok(a) => {
+                    self.file(&mut st, a);
+                    // Take whatever else is queued before looking at the clock again.
+                    while let Ok(a) = self.answers.try_recv() {
+                        self.file(&mut st, a);
+                    }
+                }
+                Err(RecvTimeoutError::Timeout) => {}
+                Err(RecvTimeoutError::Disconnected) => break,
+            }
+            let now = Instant::now();
+            for idx in 0..st.reorder.len() {
+                if st.reorder[idx].stalled(now, self.stall_limit) {
+                    error!(
+                        "stream {}: a result missing for {:?} holds back {} others; skipping it",
+                        self.stream_ids[idx],
+                        self.stall_limit,
+                        st.reorder[idx].waiting()
+                    );
+                    st.reorder[idx].skip();
+                    self.flush(&mut st, idx);
+                }
+            }
+            if now >= deadline {
+                let elapsed = now.duration_since(last_stats);
+                self.publish_stats(&st, elapsed);
+                self.log_line(&st, &last_counts, last_in, elapsed);
+                last_counts = st.counts.clone();
+                last_in = self.counters.frames_in.load(Ordering::Relaxed);
+                st.interval.reset();
+                last_stats = now;
+            }
+        }
+        // Every sender is gone: nothing more can arrive. Publish what waits, in order,
+        // past any hole.
+        for idx in 0..st.reorder.len() {
+            loop {
+                self.flush(&mut st, idx);
+                if st.reorder[idx].waiting() == 0 {
+                    break;
+                }
+                error!(
+                    "stream {}: a result never came; publishing the {} after it",
+                    self.stream_ids[idx],
+                    st.reorder[idx].waiting()
+                );
+                st.reorder[idx].skip();
+            }
+        }
+        self.publish_stats(&st, last_stats.elapsed());
+        Summary {
+            seconds: (monotonic_ns().saturating_sub(self.started_ns)) as f64 * 1e-9,
+            frames_in: self.counters.frames_in.load(Ordering::Relaxed),
+            frames_gap: self.counters.frames_gap.load(Ordering::Relaxed),
+            batches: self.counters.batches.load(Ordering::Relaxed),
+            publish_errors: st.publish_errors,
+            counts: st.counts,
+            histograms: st.cumulative,
+        }
+    }
+
+    fn file(&self, st: &mut State, a: Answer) {
+        let Some(reorder) = st.reorder.get_mut(a.stream_idx) else {
+            error!("an answer for unknown stream index {}", a.stream_idx);
+            return;
+        };
+        if !reorder.insert(a.arrival, a.result) {
+            error!(
+                "stream {}: a second answer for arrival {} (sequence {}) dropped",
+                self.stream_ids[a.stream_idx], a.arrival, a.result.sequence
+            );
+            return;
+        }
+        self.flush(st, a.stream_idx);
+    }
+
+    /// Publishes the stream's results that are next in order.
+    fn flush(&self, st: &mut State, idx: usize) {
+        while let Some(mut r) = st.reorder[idx].pop() {
+            let now = monotonic_ns();
+            r.published_ns = now;
+            r.timings.total_ns = now.saturating_sub(r.received_ns);
+            if let Err(e) = self.senders[idx].send(&r) {
+                st.publish_errors += 1;
+                if st.publish_errors < 10 || st.publish_errors.is_power_of_two() {
+                    warn!(
+                        "stream {}: publishing a result failed ({} times): {e}",
+                        self.stream_ids[idx], st.publish_errors
+                    );
+                }
+            }
+            st.interval.record(&r);
+            st.cumulative.record(&r);
+            st.counts.count(&r);
+        }
+    }
+
+    fn publish_stats(&self, st: &State, elapsed: Duration) {
+        let now = monotonic_ns();
+        let stats = Stats {
+            streams: self.senders.len() as u32,
+            workers: self.workers,
+            published_ns: now,
+            uptime_ns: now.saturating_sub(self.started_ns),
+            interval_ns: elapsed.as_nanos() as u64,
+            frames_in: self.counters.frames_in.load(Ordering::Relaxed),
+            frames_out: st.counts.by_status,
+            frames_gap: self.counters.frames_gap.load(Ordering::Relaxed),
+            batches: self.counters.batches.load(Ordering::Relaxed),
+            interval: st.interval.latencies(),
+            cumulative: st.cumulative.latencies(),
+            ..Stats::default()
+        };
+        if let Err(e) = self.stats.send(&stats) {
+            warn!("publishing stats failed: {e}");
+        }
+    }
+
+    fn log_line(&self, st: &State, last: &Counts, last_in: u64, elapsed: Duration) {
+        let secs = elapsed.as_secs_f64().max(1e-9);
+        let frames_in = self.counters.frames_in.load(Ordering::Relaxed);
+        let d = |s: Status| st.counts.of(s) - last.of(s);
+        let out = st.counts.total() - last.total();
+        if frames_in == last_in && out == 0 {
+            return; // idle: nothing worth a line
+        }
+        let e2e = st.interval.latencies().end_to_end;
+        info!(
+            "in {:.0}/s out {:.0}/s: ok {} late {} no-hand {} bad-frame {} model-error {}; e2e ok p50 {:.2} ms p99 {:.2} ms max {:.2} ms",
+            (frames_in - last_in) as f64 / secs,
+            out as f64 / secs,
+            d(Status::OK),
+            d(Status::LATE),
+            d(Status::NO_HAND),
+            d(Status::BAD_FRAME),
+            d(Status::MODEL_ERROR),
+            e2e.p50_ns as f64 * 1e-6,
+            e2e.p99_ns as f64 * 1e-6,
+            e2e.max_ns as f64 * 1e-6,
+        );
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(seq: u64) -> PoseResult {
+        PoseResult {
+            sequence: seq,
+            ..PoseResult::default()
+        }
+    }
+
+    #[test]
+    fn reorder_publishes_in_arrival_order() {
+        let mut r = Reorder::default();
+        assert!(r.insert(2, result(2)));
+        assert!(r.insert(1, result(1)));
+        assert_eq!(r.pop(), None, "0 is missing");
+        assert_eq!(r.waiting(), 2);
+        assert!(r.insert(0, result(0)));
+        let order: Vec<u64> = std::iter::from_fn(|| r.pop()).map(|r| r.sequence).collect();
+        assert_eq!(order, vec![0, 1, 2]);
+        assert!(!r.insert(1, result(1)), "already published");
+        assert!(r.insert(3, result(3)));
+        assert!(!r.insert(3, result(3)), "already filed");
+        assert_eq!(r.pop().map(|r| r.sequence), Some(3));
+    }
+
+    #[test]
+    fn a_missing_head_is_skipped_after_the_stall_limit() {
+        let mut r = Reorder::default();
+        assert!(r.insert(1, result(1)));
+        let t0 = Instant::now();
+        let limit = Duration::from_secs(1);
+        assert!(!r.stalled(t0, limit));
+        assert!(!r.stalled(t0 + Duration::from_millis(500), limit));
+        assert!(r.stalled(t0 + Duration::from_secs(2), limit));
+        r.skip();
+        assert_eq!(r.pop().map(|r| r.sequence), Some(1));
+        assert!(!r.stalled(t0 + Duration::from_secs(5), limit));
+    }
+}

@@ -1,0 +1,311 @@
+//! The receiver thread: takes every frame from shared memory, stamps and checks it, and hands
+//! it on — to the workers as a pooled copy, or straight to the publisher as an answer.
+//!
+//! Per frame sample, in order:
+//! 1. stamp the received time (`CLOCK_MONOTONIC`) and the stream's next arrival index (the
+//!    order the publisher restores);
+//! 2. validate it ([`FrameHeader::validate_frame`], plus the stream id) → a malformed frame
+//!    is answered `bad-frame` with the reason, here and now;
+//! 3. when the worker queue is full, answer `late` (queue full) instead of blocking, so the
+//!    iceoryx2 subscriber buffer (16 frames) is always drained and no frame is lost there;
+//! 4. otherwise copy header and pixels into a [`DepthFrame`] from the free list (buffers are
+//!    recycled by the workers, so steady state allocates nothing), release the sample at
+//!    once, and queue the job.
+//!
+//! Waiting is event-driven: an iceoryx2 `WaitSet` with every stream's frames listener
+//! attached (wakes on the producers' notifications; a 50 ms timeout re-checks the stop
+//! flag). With `spin`, the subscribers are polled in a loop instead.
+
+use std::cell::Cell;
+use std::fmt::Write;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::Duration;
+
+use crossbeam_channel::{Receiver, Sender, TrySendError};
+use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder};
+use kinehand_client::transport::{FrameReceiver, FrameSample, Ipc};
+use kinehand_data::camera::Intrinsics;
+use kinehand_data::DepthFrame;
+use kinehand_proto::{monotonic_ns, FrameHeader, PoseResult, Reason, Status};
+use tracing::{debug, error, warn};
+
+use crate::publisher::Answer;
+use crate::{Counters, ServiceError, TextBuf};
+
+/// How long one wait lasts before the stop flag is checked again.
+const WAIT_SLICE: Duration = Duration::from_millis(50);
+
+/// One frame on its way to a worker.
+pub(crate) struct Job {
+    /// Index of the stream in the configuration's list.
+    pub stream_idx: usize,
+    /// Arrival index within the stream.
+    pub arrival: u64,
+    /// The frame's header, copied out of shared memory.
+    pub header: FrameHeader,
+    /// When the receiver took the frame, ns.
+    pub received_ns: u64,
+    /// The pixels with the frame's intrinsics (a pooled buffer).
+    pub frame: DepthFrame,
+}
+
+/// One served stream: its subscriber and the receiver's bookkeeping. The counters are
+/// `Cell`s so that everything works through `&Stream` while the WaitSet borrows the
+/// listeners.
+pub(crate) struct Stream {
+    idx: usize,
+    id: u32,
+    receiver: FrameReceiver,
+    next_arrival: Cell<u64>,
+    last_sequence: Cell<Option<u64>>,
+}
+
+impl Stream {
+    /// Stream `id`, at index `idx` of the configuration's list.
+    pub fn new(idx: usize, id: u32, receiver: FrameReceiver) -> Self {
+        Stream {
+            idx,
+            id,
+            receiver,
+            next_arrival: Cell::new(0),
+            last_sequence: Cell::new(None),
+        }
+    }
+}
+
+/// Everything the receiver thread needs.
+pub(crate) struct ReceiverThread {
+    pub streams: Vec<Stream>,
+    pub jobs: Sender<Job>,
+    pub pool: Receiver<DepthFrame>,
+    pub answers: Sender<Answer>,
+    pub counters: Arc<Counters>,
+    pub stop: Arc<AtomicBool>,
+    pub spin: bool,
+}
+
+/// A fresh (not yet pooled) frame buffer.
+fn new_buffer() -> DepthFrame {
+    DepthFrame {
+        intrinsics: Intrinsics {
+            fx: 1.0,
+            fy: 1.0,
+            cx: 0.0,
+            cy: 0.0,
+            width: 0,
+            height: 0,
+        },
+        depth_unit_mm: 1.0,
+        pixels: Vec::new(),
+    }
+}
+
+impl ReceiverThread {
+    /// Runs until the stop flag is set, then answers what is still queued in shared memory
+    /// (`late`, shutting down) and returns; dropping `self` closes the job queue, which lets
+    /// the workers drain and end.
+    pub fn run(self) -> Result<(), ServiceError> {
+        let result = if self.spin {
+            self.spin_loop();
+            Ok(())
+        } else {
+            self.event_loop()
+        };
+        // Frames that reached the subscriber buffers but were not taken yet still get their
+        // one answer.
+        let mut drained = 0u64;
+        for s in &self.streams {
+            while let Ok(Some(sample)) = s.receiver.try_receive() {
+                let received_ns = monotonic_ns();
+                let header = *sample.user_header();
+                drop(sample);
+                let arrival = self.arrive(s, &header);
+                let mut r = PoseResult::for_frame(&header, received_ns);
+                r.set_status(
+                    Status::LATE,
+                    Reason::SHUTTING_DOWN,
+                    "the service is shutting down",
+                );
+                self.answer(s, arrival, r);
+                drained += 1;
+            }
+        }
+        if drained > 0 {
+            debug!("answered {drained} frames still queued at shutdown as late");
+        }
+        result
+    }
+
+    fn event_loop(&self) -> Result<(), ServiceError> {
+        let waitset = WaitSetBuilder::new()
+            .signal_handling_mode(SignalHandlingMode::Disabled)
+            .create::<Ipc>()
+            .map_err(|e| ServiceError::Transport(format!("create the WaitSet: {e:?}")))?;
+        let mut guards = Vec::with_capacity(self.streams.len());
+        for s in &self.streams {
+            let guard = waitset
+                .attach_notification(s.receiver.listener())
+                .map_err(|e| ServiceError::Transport(format!("attach to the WaitSet: {e:?}")))?;
+            guards.push(guard);
+        }
+        let mut errors = 0u64;
+        while !self.stop.load(Ordering::Relaxed) {
+            // Every stream is drained after every wake, whichever listener fired, so the
+            // callback only ends the wait.
+            if let Err(e) = waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, WAIT_SLICE)
+            {
+                errors += 1;
+                if errors < 10 || errors.is_power_of_two() {
+                    warn!("WaitSet wait failed ({errors} times): {e:?}");
+                }
+                std::thread::sleep(Duration::from_millis(1));
+            }
+            for s in &self.streams {
+                // Notifications first, then samples: a sample sent after the last receive
+                // below notifies after this drain, so the next wait wakes for it.
+                if let Err(e) = s.receiver.listener().try_wait(|_| {}) {
+                    warn!("stream {}: draining notifications failed: {e:?}", s.id);
+                }
+                self.receive_all(s);
+            }
+        }
+        drop(guards);
+        Ok(())
+    }
+
+    fn spin_loop(&self) {
+        let mut idle = 0u32;
+        while !self.stop.load(Ordering::Relaxed) {
+            let mut any = false;
+            for s in &self.streams {
+                any |= self.receive_all(s) > 0;
+            }
+            if any {
+                idle = 0;
+            } else {
+                idle = idle.wrapping_add(1);
+                if idle % 4096 == 0 {
+                    // Keep the listeners' pending notifications from piling up.
+                    for s in &self.streams {
+                        let _ = s.receiver.listener().try_wait(|_| {});
+                    }
+                }
+                std::hint::spin_loop();
+            }
+        }
+    }
+
+    /// The frame's arrival index; counts it and any sequence gap before it.
+    fn arrive(&self, s: &Stream, header: &FrameHeader) -> u64 {
+        let arrival = s.next_arrival.get();
+        s.next_arrival.set(arrival + 1);
+        self.counters.frames_in.fetch_add(1, Ordering::Relaxed);
+        if let Some(last) = s.last_sequence.get() {
+            // A lower sequence is a restarted (or a second) producer, not a gap.
+            if header.sequence > last.saturating_add(1) {
+                self.counters
+                    .frames_gap
+                    .fetch_add(header.sequence - last - 1, Ordering::Relaxed);
+            }
+        }
+        s.last_sequence.set(Some(header.sequence));
+        arrival
+    }
+
+    fn answer(&self, s: &Stream, arrival: u64, result: PoseResult) {
+        // Blocks only while the publisher is behind; fails only when it is gone.
+        let _ = self.answers.send(Answer {
+            stream_idx: s.idx,
+            arrival,
+            result,
+        });
+    }
+
+    /// Takes every queued frame of one stream; returns how many.
+    fn receive_all(&self, s: &Stream) -> usize {
+        let mut n = 0;
+        loop {
+            match s.receiver.try_receive() {
+                Ok(Some(sample)) => {
+                    self.handle(s, sample);
+                    n += 1;
+                }
+                Ok(None) => return n,
+                Err(e) => {
+                    let errors = self.counters.receive_errors.fetch_add(1, Ordering::Relaxed) + 1;
+                    if errors < 10 || errors.is_power_of_two() {
+                        error!("stream {}: receive failed ({errors} times): {e}", s.id);
+                    }
+                    return n;
+                }
+            }
+        }
+    }
+
+    fn handle(&self, s: &Stream, sample: FrameSample) {
+        let received_ns = monotonic_ns();
+        let header = *sample.user_header();
+        let arrival = self.arrive(s, &header);
+        let mut text = TextBuf::new();
+        let rejected = if header.stream != s.id {
+            let _ = write!(
+                text,
+                "stream {} on the service of stream {}",
+                header.stream, s.id
+            );
+            Some((Status::BAD_FRAME, Reason::STREAM_MISMATCH))
+        } else if let Err(why) = header.validate_frame(sample.payload()) {
+            let _ = write!(text, "{why}");
+            Some((Status::BAD_FRAME, why.reason()))
+        } else if self.jobs.is_full() {
+            // Only this thread queues jobs, so a queue that is not full now takes the job.
+            let _ = write!(
+                text,
+                "worker queue full ({} frames)",
+                self.jobs.capacity().unwrap_or(0)
+            );
+            Some((Status::LATE, Reason::QUEUE_FULL))
+        } else {
+            None
+        };
+        if let Some((status, reason)) = rejected {
+            drop(sample);
+            let mut r = PoseResult::for_frame(&header, received_ns);
+            r.set_status(status, reason, text.as_str());
+            self.answer(s, arrival, r);
+            return;
+        }
+        let mut frame = self.pool.try_recv().unwrap_or_else(|_| new_buffer());
+        frame.intrinsics = Intrinsics {
+            fx: header.fx,
+            fy: header.fy,
+            cx: header.cx,
+            cy: header.cy,
+            width: header.width,
+            height: header.height,
+        };
+        frame.depth_unit_mm = f64::from(header.depth_unit_mm);
+        frame.pixels.clear();
+        frame.pixels.extend_from_slice(sample.payload());
+        // Release the shared memory before anything else happens to the frame.
+        drop(sample);
+        let job = Job {
+            stream_idx: s.idx,
+            arrival,
+            header,
+            received_ns,
+            frame,
+        };
+        if let Err(e) = self.jobs.try_send(job) {
+            let (job, text) = match e {
+                TrySendError::Full(job) => (job, "worker queue full"),
+                TrySendError::Disconnected(job) => (job, "the workers are gone"),
+            };
+            let mut r = PoseResult::for_frame(&job.header, job.received_ns);
+            r.set_status(Status::LATE, Reason::QUEUE_FULL, text);
+            self.answer(s, arrival, r);
+        }
+    }
+}

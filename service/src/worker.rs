@@ -1,0 +1,443 @@
+//! The inference workers: dynamic batching, the latency budget, localization with per-stream
+//! tracking, pre-processing, the cascade, and the result.
+//!
+//! Each worker owns an [`Estimator`], a [`Localizer`], a [`Preprocessor`], one [`Crop`] and a
+//! batch image buffer, all sized at start, so a frame costs no allocation of ours. A batch:
+//! block for the first job, then take more until `max-batch` or until the batch window,
+//! measured from the first job's arrival, has passed (a job that already waited is not held
+//! back further). Per job, before any work: older than the latency budget → `late`. Then the
+//! hand centre: the frame's hint (COM in uvd, or a box), else the stream's last pose
+//! (tracking, from a pose at most 250 ms older), else automatic; a tracked centre that finds
+//! nothing, or lies more than 100 mm from the last centre, falls back to automatic; nothing
+//! found → `no-hand` and the stream's track is dropped. The crops of a batch go
+//! through the cascade at once; an error there answers those frames `model-error` and the
+//! worker carries on. Nothing on a frame's path panics the worker: panics from libtorch or
+//! the geometry are caught and answered too.
+
+use std::fmt::Write;
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::atomic::Ordering;
+use std::sync::{Arc, Mutex};
+use std::time::Duration;
+
+use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
+use kinehand_data::localize::{LocalizeConfig, LocalizeError, Localizer, PixelBox};
+use kinehand_data::preprocess::{Crop, CubeConfig, CubeFrame, PreprocessError, Preprocessor};
+use kinehand_data::DepthFrame;
+use kinehand_estimator::{Estimate, Estimator, EstimatorError, INPUT_LEN};
+use kinehand_proto::{monotonic_ns, Hint, PoseResult, Reason, Status, NUM_JOINTS};
+use nalgebra::Vector3;
+use tracing::{error, warn};
+
+use crate::publisher::Answer;
+use crate::receiver::Job;
+use crate::{Counters, TextBuf};
+
+/// A track older than this (capture to capture) no longer seeds the next frame.
+pub const TRACK_MAX_AGE_NS: u64 = 250_000_000;
+/// A tracked centre further than this from the last frame's centre means the track was lost
+/// (e.g. the last pose's box now holds only the background): automatic localization instead.
+pub const TRACK_MAX_JUMP_MM: f64 = 100.0;
+
+/// The last pose of a stream: it seeds the next frame's localization.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct Track {
+    /// Arrival index of the frame it came from (a newer frame's pose replaces it, an older
+    /// one, finished later by another worker, does not).
+    pub arrival: u64,
+    /// That frame's capture time.
+    pub capture_ns: u64,
+    /// That frame's hand centre, camera mm.
+    pub com: Vector3<f64>,
+    /// Its joints, camera mm.
+    pub joints: [Vector3<f64>; NUM_JOINTS],
+}
+
+/// The tracks of all streams, shared by the workers.
+pub(crate) type Tracks = Arc<Vec<Mutex<Option<Track>>>>;
+
+/// How the centre was found.
+#[derive(Debug, Clone, Copy, PartialEq)]
+enum Source {
+    Hint,
+    Tracking,
+    Automatic,
+}
+
+/// What a job got before inference.
+struct Pending {
+    stream_idx: usize,
+    arrival: u64,
+    result: PoseResult,
+}
+
+/// Everything one worker thread needs.
+pub(crate) struct Worker {
+    pub id: usize,
+    pub estimator: Estimator,
+    pub jobs: Receiver<Job>,
+    pub pool: Sender<DepthFrame>,
+    pub answers: Sender<Answer>,
+    pub tracks: Tracks,
+    pub counters: Arc<Counters>,
+    pub max_batch: usize,
+    pub batch_window_ns: u64,
+    pub budget_ns: u64,
+    pub budget_ms: f64,
+    pub torch_threads: usize,
+}
+
+/// The worker's buffers, sized once.
+struct Buffers {
+    localizer: Localizer,
+    preprocessor: Preprocessor,
+    crop: Crop,
+    batch: Vec<Job>,
+    images: Vec<f32>,
+    frames: Vec<CubeFrame>,
+    estimates: Vec<Estimate>,
+    pending: Vec<Pending>,
+}
+
+impl Worker {
+    /// Runs until the job queue is closed and empty.
+    pub fn run(mut self) {
+        // libtorch keeps the intra-op thread count per thread under OpenMP: set it here too.
+        tch::set_num_threads(self.torch_threads as i32);
+        let cube = CubeConfig::default();
+        let mut b = Buffers {
+            localizer: Localizer::new(LocalizeConfig::default()),
+            preprocessor: Preprocessor::new(cube),
+            crop: Crop::new(cube),
+            batch: Vec::with_capacity(self.max_batch),
+            images: vec![0.0; self.max_batch * INPUT_LEN],
+            frames: Vec::with_capacity(self.max_batch),
+            estimates: vec![Estimate::default(); self.max_batch],
+            pending: Vec::with_capacity(self.max_batch),
+        };
+        while self.collect(&mut b.batch) {
+            self.process(&mut b);
+        }
+    }
+
+    /// Blocks for the first job, then takes more until the batch is full or the window since
+    /// the first job's arrival has passed. `false` when the queue is closed and empty.
+    fn collect(&self, batch: &mut Vec<Job>) -> bool {
+        batch.clear();
+        let Ok(first) = self.jobs.recv() else {
+            return false;
+        };
+        let window_end = first.received_ns.saturating_add(self.batch_window_ns);
+        // Waiting must not push the first job over its budget either.
+        let budget_end = first.header.capture_ns.saturating_add(self.budget_ns);
+        let end = window_end.min(budget_end);
+        batch.push(first);
+        while batch.len() < self.max_batch {
+            if let Ok(job) = self.jobs.try_recv() {
+                batch.push(job);
+                continue;
+            }
+            let left = end.saturating_sub(monotonic_ns());
+            if left == 0 {
+                break;
+            }
+            match self.jobs.recv_timeout(Duration::from_nanos(left)) {
+                Ok(job) => batch.push(job),
+                Err(RecvTimeoutError::Timeout) | Err(RecvTimeoutError::Disconnected) => break,
+            }
+        }
+        true
+    }
+
+    fn answer(&self, stream_idx: usize, arrival: u64, result: PoseResult) {
+        let _ = self.answers.send(Answer {
+            stream_idx,
+            arrival,
+            result,
+        });
+    }
+
+    fn recycle(&self, frame: DepthFrame) {
+        // A full pool just drops the buffer (more were made than circulate now).
+        let _ = self.pool.try_send(frame);
+    }
+
+    fn track(&self, stream_idx: usize) -> Option<Track> {
+        let slot = self.tracks.get(stream_idx)?;
+        *slot.lock().unwrap_or_else(|p| p.into_inner())
+    }
+
+    /// Sets (or with `None` drops) the stream's track from the frame of `arrival`, unless
+    /// the track already comes from a newer frame (another worker may finish an older frame
+    /// later).
+    fn set_track(&self, stream_idx: usize, arrival: u64, track: Option<Track>) {
+        let Some(slot) = self.tracks.get(stream_idx) else {
+            return;
+        };
+        let mut slot = slot.lock().unwrap_or_else(|p| p.into_inner());
+        if slot.is_none_or(|old| old.arrival < arrival) {
+            *slot = track;
+        }
+    }
+
+    fn process(&mut self, b: &mut Buffers) {
+        b.frames.clear();
+        b.pending.clear();
+        let mut jobs = std::mem::take(&mut b.batch);
+        for job in jobs.drain(..) {
+            self.prepare(b, job);
+        }
+        b.batch = jobs; // keep the capacity
+        if b.pending.is_empty() {
+            return;
+        }
+        let n = b.pending.len();
+        let t0 = monotonic_ns();
+        let run = catch_unwind(AssertUnwindSafe(|| {
+            self.estimator
+                .estimate(&b.images[..n * INPUT_LEN], &b.frames, &mut b.estimates[..n])
+        }));
+        let inference_ns = monotonic_ns().saturating_sub(t0);
+        self.counters.batches.fetch_add(1, Ordering::Relaxed);
+        let failure: Option<(Reason, TextBuf)> = match run {
+            Ok(Ok(())) => None,
+            Ok(Err(e)) => {
+                let reason = match &e {
+                    EstimatorError::BadOutput(m) if m.contains("non-finite") => {
+                        Reason::NON_FINITE_OUTPUT
+                    }
+                    _ => Reason::INFERENCE_FAILED,
+                };
+                let mut text = TextBuf::new();
+                let _ = write!(text, "{e}");
+                warn!(
+                    "worker {}: a batch of {n} failed: {}",
+                    self.id,
+                    crate::config::one_line(&e.to_string())
+                );
+                Some((reason, text))
+            }
+            Err(_) => {
+                error!("worker {}: the cascade panicked on a batch of {n}", self.id);
+                let mut text = TextBuf::new();
+                let _ = write!(text, "the cascade panicked");
+                Some((Reason::INFERENCE_FAILED, text))
+            }
+        };
+        let mut pending = std::mem::take(&mut b.pending);
+        for (i, p) in pending.drain(..).enumerate() {
+            let t1 = monotonic_ns();
+            let mut r = p.result;
+            r.batch_size = n as u32;
+            r.timings.inference_ns = inference_ns;
+            if let Some((reason, text)) = &failure {
+                r.set_status(Status::MODEL_ERROR, *reason, text.as_str());
+                r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
+                self.answer(p.stream_idx, p.arrival, r);
+                continue;
+            }
+            let e = &b.estimates[i];
+            let mut finite = true;
+            for (dst, src) in r.joints.iter_mut().zip(&e.joints_camera_mm) {
+                for c in 0..3 {
+                    dst[c] = src[c] as f32;
+                    finite &= dst[c].is_finite();
+                }
+            }
+            if !finite {
+                r.set_status(
+                    Status::MODEL_ERROR,
+                    Reason::NON_FINITE_OUTPUT,
+                    "non-finite joints",
+                );
+                r.joints = [[0.0; 3]; NUM_JOINTS];
+                r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
+                self.answer(p.stream_idx, p.arrival, r);
+                continue;
+            }
+            if let Some(params) = &e.params_camera {
+                for (dst, &src) in r.params.iter_mut().zip(params.0.iter()) {
+                    *dst = src as f32;
+                }
+            }
+            r.t = [e.t_mm.x as f32, e.t_mm.y as f32, e.t_mm.z as f32];
+            r.alpha_z = e.alpha_z_rad as f32;
+            r.scale = e.scale as f32;
+            r.has_pose = 1;
+            r.set_status(Status::OK, Reason::NONE, "");
+            self.set_track(
+                p.stream_idx,
+                p.arrival,
+                Some(Track {
+                    arrival: p.arrival,
+                    capture_ns: r.capture_ns,
+                    com: Vector3::new(
+                        f64::from(r.com[0]),
+                        f64::from(r.com[1]),
+                        f64::from(r.com[2]),
+                    ),
+                    joints: e.joints_camera_mm,
+                }),
+            );
+            r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
+            self.answer(p.stream_idx, p.arrival, r);
+        }
+        b.pending = pending;
+    }
+
+    /// Budget check, localization and pre-processing of one job: either a pending slot in
+    /// the batch or an answer now. The frame buffer goes back to the pool either way.
+    fn prepare(&mut self, b: &mut Buffers, job: Job) {
+        let start = monotonic_ns();
+        let mut r = PoseResult::for_frame(&job.header, job.received_ns);
+        r.timings.queue_ns = start.saturating_sub(job.received_ns);
+        let age = start.saturating_sub(job.header.capture_ns);
+        if age > self.budget_ns {
+            let mut text = TextBuf::new();
+            let _ = write!(
+                text,
+                "age {:.1} ms > budget {} ms",
+                age as f64 * 1e-6,
+                self.budget_ms
+            );
+            r.set_status(Status::LATE, Reason::OVER_BUDGET, text.as_str());
+            self.answer(job.stream_idx, job.arrival, r);
+            self.recycle(job.frame);
+            return;
+        }
+        let track = match job.header.hint.get() {
+            Ok(None) => self
+                .track(job.stream_idx)
+                .filter(|t| job.header.capture_ns.saturating_sub(t.capture_ns) <= TRACK_MAX_AGE_NS),
+            _ => None,
+        };
+        let slot = b.pending.len();
+        let image = &mut b.images[slot * INPUT_LEN..(slot + 1) * INPUT_LEN];
+        let outcome = catch_unwind(AssertUnwindSafe(|| {
+            locate_and_crop(
+                &mut b.localizer,
+                &mut b.preprocessor,
+                &mut b.crop,
+                &job,
+                track.as_ref(),
+            )
+        }));
+        match outcome {
+            Ok(Ok((com, source))) => {
+                let counter = match source {
+                    Source::Hint => &self.counters.by_hint,
+                    Source::Tracking => &self.counters.by_tracking,
+                    Source::Automatic => &self.counters.by_automatic,
+                };
+                counter.fetch_add(1, Ordering::Relaxed);
+                image.copy_from_slice(&b.crop.image);
+                b.frames.push(b.crop.geometry);
+                r.com = [com.x as f32, com.y as f32, com.z as f32];
+                r.timings.preprocess_ns = monotonic_ns().saturating_sub(start);
+                b.pending.push(Pending {
+                    stream_idx: job.stream_idx,
+                    arrival: job.arrival,
+                    result: r,
+                });
+            }
+            Ok(Err((status, reason, text))) => {
+                r.set_status(status, reason, text.as_str());
+                r.timings.preprocess_ns = monotonic_ns().saturating_sub(start);
+                if status == Status::NO_HAND {
+                    self.set_track(job.stream_idx, job.arrival, None);
+                }
+                self.answer(job.stream_idx, job.arrival, r);
+            }
+            Err(_) => {
+                // A bug in the geometry code; its buffers may be inconsistent now.
+                error!(
+                    "worker {}: pre-processing panicked on stream index {} sequence {}",
+                    self.id, job.stream_idx, job.header.sequence
+                );
+                b.localizer = Localizer::new(LocalizeConfig::default());
+                b.preprocessor = Preprocessor::new(CubeConfig::default());
+                r.set_status(
+                    Status::MODEL_ERROR,
+                    Reason::INFERENCE_FAILED,
+                    "pre-processing panicked",
+                );
+                self.answer(job.stream_idx, job.arrival, r);
+            }
+        }
+        self.recycle(job.frame);
+    }
+}
+
+type Refusal = (Status, Reason, TextBuf);
+
+fn localize_refusal(e: &LocalizeError) -> Refusal {
+    let mut text = TextBuf::new();
+    let _ = write!(text, "{e}");
+    let reason = match e {
+        LocalizeError::EmptyFrame => Reason::NOTHING_IN_RANGE,
+        _ => Reason::TOO_FEW_POINTS,
+    };
+    (Status::NO_HAND, reason, text)
+}
+
+fn preprocess_refusal(e: &PreprocessError) -> Refusal {
+    let mut text = TextBuf::new();
+    let _ = write!(text, "{e}");
+    match e {
+        PreprocessError::FrameSize { .. } => (Status::BAD_FRAME, Reason::LENGTH_MISMATCH, text),
+        _ => (Status::NO_HAND, Reason::TOO_FEW_POINTS, text),
+    }
+}
+
+/// The hand centre and the crop around it.
+fn locate_and_crop(
+    localizer: &mut Localizer,
+    preprocessor: &mut Preprocessor,
+    crop: &mut Crop,
+    job: &Job,
+    track: Option<&Track>,
+) -> Result<(Vector3<f64>, Source), Refusal> {
+    let frame = &job.frame;
+    // The hint was validated by the receiver; an unknown kind cannot reach here.
+    let hinted = match job.header.hint.get() {
+        Ok(Some(Hint::ComUvd { u, v, depth_mm })) => Some(Localizer::centre_from_uvd(
+            frame,
+            &Vector3::new(f64::from(u), f64::from(v), f64::from(depth_mm)),
+        )),
+        Ok(Some(Hint::Box { u0, v0, u1, v1 })) => Some(localizer.centre_from_box(
+            frame,
+            &PixelBox {
+                u0: f64::from(u0),
+                v0: f64::from(v0),
+                u1: f64::from(u1),
+                v1: f64::from(v1),
+            },
+        )),
+        _ => None,
+    };
+    if let Some(centre) = hinted {
+        let com = centre.map_err(|e| localize_refusal(&e))?;
+        preprocessor
+            .run(frame, &com, crop)
+            .map_err(|e| preprocess_refusal(&e))?;
+        return Ok((com, Source::Hint));
+    }
+    if let Some(t) = track {
+        if let Ok(com) = localizer.centre_from_joints(frame, &t.joints) {
+            if (com - t.com).norm() <= TRACK_MAX_JUMP_MM
+                && preprocessor.run(frame, &com, crop).is_ok()
+            {
+                return Ok((com, Source::Tracking));
+            }
+        }
+        // Lost: the hand left the last pose's box, or the box now finds something else.
+        // Look for it afresh.
+    }
+    let com = localizer
+        .automatic(frame)
+        .map_err(|e| localize_refusal(&e))?;
+    preprocessor
+        .run(frame, &com, crop)
+        .map_err(|e| preprocess_refusal(&e))?;
+    Ok((com, Source::Automatic))
+}

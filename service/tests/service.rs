@@ -1,0 +1,831 @@
+//! The service as a real process over real shared memory, with a real (untrained) exported
+//! cascade: every frame answered once and in order, malformed frames, a bad model, two
+//! streams, a killed consumer, overload under a small budget, a killed and restarted service.
+//!
+//! Every test uses its own iceoryx2 prefix, bounds every wait, and kills its children when it
+//! ends, passing or failing (the `Proc` guard). The tests take turns (one service at a time),
+//! so the loaded 2-core machine runs one libtorch process of ours at once. Nothing here
+//! asserts a time except the budget logic of the overload test, which is checked from the
+//! results' own timestamps.
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::sync::mpsc::{channel, Receiver};
+use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
+use std::time::{Duration, Instant};
+
+use kinehand_client::prelude::*;
+
+const SERVICE: &str = env!("CARGO_BIN_EXE_kinehand-service");
+/// Start-up of a service (libtorch, model load, warm-up) on a loaded machine, and other
+/// generous bounds.
+const STARTUP: Duration = Duration::from_secs(180);
+const RESULT_WAIT: Duration = Duration::from_secs(60);
+
+/// HANDS 2017 intrinsics, 640×480.
+const K: (f64, f64, f64, f64) = (475.065948, 475.065857, 315.944855, 245.287079);
+const W: u32 = 640;
+const H: u32 = 480;
+
+/// One service test at a time (see the module docs).
+fn serial() -> MutexGuard<'static, ()> {
+    static LOCK: Mutex<()> = Mutex::new(());
+    // iceoryx2 warns that it runs without a config file; errors are still shown.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    LOCK.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn workspace_root() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
+}
+
+fn python() -> PathBuf {
+    let venv = workspace_root().join(".venv/bin/python");
+    if venv.exists() {
+        venv
+    } else {
+        PathBuf::from("python3")
+    }
+}
+
+/// An untrained cascade exported as training exports one, once per test run, in
+/// `target/tmp/service-model-PID` (older ones of dead test runs are removed).
+fn model() -> &'static Path {
+    static MODEL: OnceLock<PathBuf> = OnceLock::new();
+    MODEL.get_or_init(|| {
+        let tmp = Path::new(env!("CARGO_TARGET_TMPDIR"));
+        if let Ok(entries) = std::fs::read_dir(tmp) {
+            for e in entries.flatten() {
+                let name = e.file_name().to_string_lossy().into_owned();
+                if let Some(pid) = name.strip_prefix("service-model-") {
+                    if !Path::new("/proc").join(pid).exists() {
+                        let _ = std::fs::remove_dir_all(e.path());
+                    }
+                }
+            }
+        }
+        let dir = tmp.join(format!("service-model-{}", std::process::id()));
+        let status = Command::new(python())
+            .args(["-m", "kinehand_training.export_test_model", "--out"])
+            .arg(&dir)
+            .current_dir(workspace_root().join("training"))
+            .status()
+            .expect("run the project's python (scripts/env.sh makes .venv)");
+        assert!(status.success(), "exporting the test model failed");
+        dir
+    })
+}
+
+/// A child process whose stdout lines arrive on a channel and whose stderr is kept (and
+/// echoed); killed (SIGKILL) and reaped on drop so a failing test leaves nothing behind.
+struct Proc {
+    name: String,
+    child: Child,
+    lines: Receiver<String>,
+    stderr: Arc<Mutex<Vec<String>>>,
+}
+
+impl Proc {
+    fn spawn(name: &str, mut command: Command) -> Proc {
+        let mut child = command
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("spawn {name}: {e}"));
+        let stdout = child.stdout.take().expect("piped stdout");
+        let stderr = child.stderr.take().expect("piped stderr");
+        let (tx, lines) = channel();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
+                if tx.send(line).is_err() {
+                    break;
+                }
+            }
+        });
+        let kept = Arc::new(Mutex::new(Vec::new()));
+        let sink = Arc::clone(&kept);
+        let tag = name.to_owned();
+        std::thread::spawn(move || {
+            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+                eprintln!("[{tag}] {line}");
+                sink.lock().unwrap().push(line);
+            }
+        });
+        Proc {
+            name: name.to_owned(),
+            child,
+            lines,
+            stderr: kept,
+        }
+    }
+
+    /// The next stdout line, or `None` at end of output or timeout.
+    fn line(&self, timeout: Duration) -> Option<String> {
+        self.lines.recv_timeout(timeout).ok()
+    }
+
+    /// Waits for a stdout line starting with `start`.
+    fn expect(&mut self, start: &str, timeout: Duration) -> String {
+        let deadline = Instant::now() + timeout;
+        loop {
+            let left = deadline.saturating_duration_since(Instant::now());
+            match self.line(left) {
+                Some(l) if l.starts_with(start) => return l,
+                Some(_) => continue,
+                None => {
+                    let status = self.child.try_wait().ok().flatten();
+                    panic!(
+                        "{}: no line starting {start:?} within {timeout:?} (exit: {status:?}); stderr:\n{}",
+                        self.name,
+                        self.stderr_text()
+                    )
+                }
+            }
+        }
+    }
+
+    fn stderr_text(&self) -> String {
+        self.stderr.lock().unwrap().join("\n")
+    }
+
+    fn is_running(&mut self) -> bool {
+        matches!(self.child.try_wait(), Ok(None))
+    }
+
+    fn wait(&mut self, timeout: Duration) -> ExitStatus {
+        let deadline = Instant::now() + timeout;
+        loop {
+            if let Some(status) = self.child.try_wait().expect("try_wait") {
+                return status;
+            }
+            assert!(
+                Instant::now() < deadline,
+                "{} did not exit within {timeout:?}",
+                self.name
+            );
+            std::thread::sleep(Duration::from_millis(20));
+        }
+    }
+
+    fn terminate(&self) {
+        let ok = Command::new("kill")
+            .args(["-TERM", &self.child.id().to_string()])
+            .status()
+            .is_ok_and(|s| s.success());
+        assert!(ok, "kill -TERM {}", self.child.id());
+    }
+
+    fn kill(&mut self) {
+        let _ = self.child.kill(); // SIGKILL on Unix
+        let _ = self.child.wait();
+    }
+}
+
+impl Drop for Proc {
+    fn drop(&mut self) {
+        self.kill();
+    }
+}
+
+/// Starts the service under `prefix` with the test model and `args`, and waits for `ready`.
+/// The process caps its own life (`--run-seconds`) so an orphan never lingers.
+fn service(prefix: &str, args: &[&str]) -> Proc {
+    let mut command = Command::new(SERVICE);
+    command
+        .arg("--model-dir")
+        .arg(model())
+        .args(["--prefix", prefix, "--run-seconds", "600"])
+        .args(args);
+    let mut p = Proc::spawn("service", command);
+    p.expect("ready", STARTUP);
+    p
+}
+
+/// Renders a hand-like blob (palm and four fingers, closest to the camera) in front of a
+/// wall at 900 mm; `i` moves it a little from frame to frame.
+fn render(pixels: &mut [u16], i: u64) {
+    let (w, h) = (W as usize, H as usize);
+    pixels.fill(900);
+    let cx = 300.0 + 20.0 * ((i as f64) * 0.05).sin();
+    let cy = 240.0 + 10.0 * ((i as f64) * 0.07).cos();
+    let depth = 450.0;
+    // Palm: a disc of 38 px (≈ 36 mm at 450 mm), bulging toward the camera.
+    let r = 38.0;
+    for v in (cy - r) as usize..=(cy + r) as usize {
+        for u in (cx - r) as usize..=(cx + r) as usize {
+            let d2 = ((u as f64 - cx).powi(2) + (v as f64 - cy).powi(2)) / (r * r);
+            if d2 <= 1.0 && u < w && v < h {
+                pixels[v * w + u] = (depth + 15.0 * d2) as u16;
+            }
+        }
+    }
+    // Fingers: four bars above the palm.
+    for f in 0..4 {
+        let u0 = (cx - 30.0 + 17.0 * f as f64) as usize;
+        let len = [60.0, 75.0, 70.0, 55.0][f];
+        for v in (cy - r - len) as usize..(cy - r + 5.0) as usize {
+            for u in u0..u0 + 11 {
+                if u < w && v < h {
+                    pixels[v * w + u] = (depth + 10.0) as u16;
+                }
+            }
+        }
+    }
+}
+
+fn producer(prefix: &str, stream: u32) -> Producer {
+    let mut p = Producer::new(prefix, stream, W, H).expect("producer");
+    p.set_intrinsics(K.0, K.1, K.2, K.3);
+    p
+}
+
+/// Sends one rendered frame, with `hint`.
+fn send_frame(producer: &mut Producer, i: u64, hint: HandHint) -> u64 {
+    let mut frame = producer.loan(W, H).expect("loan");
+    render(frame.pixels_mut(), i);
+    let header = frame.header_mut();
+    header.user_tag = i;
+    header.hint = hint;
+    producer.send(frame).expect("send")
+}
+
+/// Sends `n` frames made by `send` while keeping at most `window` unanswered (so the
+/// service's 16-frame subscriber buffer never overflows, whatever the scheduling), and
+/// returns the `n` results in the order received.
+fn exchange(
+    consumer: &Consumer,
+    n: u64,
+    window: u64,
+    mut send: impl FnMut(u64) -> u64,
+) -> Vec<PoseResult> {
+    let mut got = Vec::with_capacity(n as usize);
+    let mut sent = 0u64;
+    let mut last_progress = Instant::now();
+    while (got.len() as u64) < n {
+        while sent < n && sent - (got.len() as u64) < window {
+            send(sent);
+            sent += 1;
+        }
+        match consumer.next(Duration::from_millis(200)).expect("receive") {
+            Some(r) => {
+                got.push(r);
+                last_progress = Instant::now();
+            }
+            None => assert!(
+                last_progress.elapsed() < RESULT_WAIT,
+                "no result for {RESULT_WAIT:?}: {} of {n} answered, {sent} sent",
+                got.len()
+            ),
+        }
+    }
+    got
+}
+
+fn assert_in_order(results: &[PoseResult], stream: u32) {
+    for (i, r) in results.iter().enumerate() {
+        assert_eq!(r.stream, stream, "result {i} of another stream");
+        assert_eq!(r.sequence, i as u64, "in order, none lost, none twice");
+        assert_eq!(r.user_tag, i as u64);
+        assert!(
+            r.capture_ns <= r.received_ns && r.received_ns <= r.published_ns,
+            "times in order: {r:?}"
+        );
+    }
+}
+
+fn status_counts(results: &[PoseResult]) -> String {
+    let mut s = String::new();
+    for status in Status::ALL {
+        let n = results.iter().filter(|r| r.status == status).count();
+        s.push_str(&format!("{status} {n}; "));
+    }
+    s
+}
+
+#[test]
+fn every_frame_is_answered_exactly_once_in_order() {
+    let _turn = serial();
+    let prefix = unique_prefix("svc-order");
+    // A budget no scheduling hiccup reaches: every frame gets a pose.
+    let mut svc = service(
+        &prefix,
+        &["--latency-budget-ms", "30000", "--stats-interval-ms", "200"],
+    );
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    let stats = StatsConsumer::new(&prefix).expect("stats consumer");
+    let mut p = producer(&prefix, 0);
+    const N: u64 = 100;
+    let results = exchange(&consumer, N, 8, |i| send_frame(&mut p, i, HandHint::none()));
+    assert_in_order(&results, 0);
+    for r in &results {
+        assert_eq!(
+            r.status,
+            Status::OK,
+            "#{}: {} {}",
+            r.sequence,
+            r.reason,
+            r.reason_text()
+        );
+        let joints = r.pose().expect("a pose");
+        assert!(joints.iter().flatten().all(|v| v.is_finite()));
+        assert!(
+            r.com[2] > 400.0 && r.com[2] < 600.0,
+            "the blob's centre: {:?}",
+            r.com
+        );
+        assert!(r.batch_size >= 1);
+        assert!(r.timings.inference_ns > 0 && r.timings.total_ns > 0);
+    }
+    assert!(
+        consumer
+            .next(Duration::from_millis(500))
+            .expect("receive")
+            .is_none(),
+        "exactly once: nothing more"
+    );
+
+    // The stats service counts them.
+    let deadline = Instant::now() + RESULT_WAIT;
+    let last = loop {
+        assert!(Instant::now() < deadline, "no stats counting {N} frames");
+        if let Some(s) = stats.next(Duration::from_secs(1)).expect("stats") {
+            if s.frames_out_total() >= N {
+                break s;
+            }
+        }
+    };
+    assert_eq!(last.frames_in, N);
+    assert_eq!(last.out(Status::OK), N);
+    assert_eq!((last.streams, last.workers, last.frames_gap), (1, 1, 0));
+    assert_eq!(last.cumulative.end_to_end.count, N);
+    assert!(last.cumulative.inference.p50_ns > 0 && last.batches > 0);
+
+    // SIGTERM: a clean stop with the summary.
+    svc.terminate();
+    let status = svc.wait(STARTUP);
+    assert!(status.success(), "clean exit: {status:?}");
+    svc.expect("kinehand-service summary", Duration::from_secs(10));
+    let mut ok_line = None;
+    while let Some(l) = svc.line(Duration::from_secs(2)) {
+        if l.starts_with("ok ") {
+            ok_line = Some(l);
+        }
+    }
+    let ok_line = ok_line.expect("a status row for ok");
+    assert!(
+        ok_line.split_whitespace().nth(1) == Some("100"),
+        "{ok_line}"
+    );
+    // Frames without a hint: the first found automatically, the following by tracking.
+    let stderr = svc.stderr_text();
+    let tracked: u64 = stderr
+        .split("tracking ")
+        .nth(1)
+        .and_then(|s| s.split(',').next())
+        .and_then(|s| s.trim().parse().ok())
+        .unwrap_or_else(|| panic!("no localization counts in:\n{stderr}"));
+    assert!(tracked > 0, "tracking seeded localization: {stderr}");
+}
+
+#[test]
+fn malformed_frames_get_bad_frame_with_the_reason_and_serving_goes_on() {
+    let _turn = serial();
+    let prefix = unique_prefix("svc-bad");
+    // Busy-polling here (the other tests wait on the WaitSet).
+    let mut svc = service(&prefix, &["--latency-budget-ms", "30000", "--spin"]);
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    let mut p = producer(&prefix, 0);
+
+    type Spoil = fn(&mut FrameHeader);
+    let cases: &[(&str, Spoil, Reason)] = &[
+        ("length", |h| h.width += 1, Reason::LENGTH_MISMATCH),
+        ("zero size", |h| h.width = 0, Reason::ZERO_SIZE),
+        (
+            "huge size",
+            |h| {
+                h.width = 100_000;
+                h.height = 100_000
+            },
+            Reason::TOO_LARGE,
+        ),
+        ("all-zero depth", |_| {}, Reason::ALL_ZERO_DEPTH),
+        (
+            "wire version",
+            |h| h.wire_version = 99,
+            Reason::WIRE_VERSION,
+        ),
+        (
+            "NaN intrinsics",
+            |h| h.fx = f64::NAN,
+            Reason::BAD_INTRINSICS,
+        ),
+        ("unknown hint", |h| h.hint.kind.0 = 7, Reason::BAD_HINT),
+        ("wrong stream", |h| h.stream = 9, Reason::STREAM_MISMATCH),
+        (
+            "bad depth unit",
+            |h| h.depth_unit_mm = -1.0,
+            Reason::BAD_DEPTH_UNIT,
+        ),
+    ];
+    // Bad and good frames alternate: each bad one is answered and the next good one served.
+    let total = 2 * cases.len() as u64;
+    let results = exchange(&consumer, total, 4, |i| {
+        let mut frame = p.loan(W, H).expect("loan");
+        let case = &cases[(i / 2) as usize];
+        if i % 2 == 1 || case.2 != Reason::ALL_ZERO_DEPTH {
+            render(frame.pixels_mut(), i);
+        }
+        frame.header_mut().user_tag = i;
+        if i % 2 == 0 {
+            (case.1)(frame.header_mut());
+        }
+        p.send(frame).expect("send")
+    });
+    assert_eq!(results.len() as u64, total);
+    for (i, r) in results.iter().enumerate() {
+        assert_eq!(r.sequence, i as u64, "in order");
+        let case = &cases[i / 2];
+        if i % 2 == 0 {
+            assert_eq!(
+                r.status,
+                Status::BAD_FRAME,
+                "{}: {:?}",
+                case.0,
+                r.reason_text()
+            );
+            assert_eq!(r.reason, case.2, "{}: {}", case.0, r.reason_text());
+            assert!(!r.reason_text().is_empty(), "{}: a reason text", case.0);
+            assert!(r.pose().is_none());
+        } else {
+            assert_eq!(
+                r.status,
+                Status::OK,
+                "the frame after {}: {} {}",
+                case.0,
+                r.reason,
+                r.reason_text()
+            );
+        }
+    }
+    assert!(svc.is_running());
+}
+
+/// The one `kinehand-service: …` error line of a process that failed to start.
+fn failed_start(args: &[&str], path: &Path) -> (ExitStatus, String) {
+    let mut command = Command::new(SERVICE);
+    command
+        .arg("--model-dir")
+        .arg(path)
+        .args([
+            "--prefix",
+            &unique_prefix("svc-model"),
+            "--run-seconds",
+            "60",
+        ])
+        .args(args);
+    let mut p = Proc::spawn("service", command);
+    let status = p.wait(STARTUP);
+    // Let the stderr reader finish.
+    std::thread::sleep(Duration::from_millis(200));
+    assert!(
+        p.line(Duration::from_millis(100))
+            .is_none_or(|l| l != "ready"),
+        "never ready"
+    );
+    let stderr = p.stderr_text();
+    let line = stderr
+        .lines()
+        .find(|l| l.starts_with("kinehand-service: "))
+        .unwrap_or_else(|| panic!("no error line in:\n{stderr}"))
+        .to_owned();
+    (status, line)
+}
+
+#[test]
+fn a_missing_or_corrupt_model_fails_at_start_with_a_clear_message() {
+    let _turn = serial();
+    let tmp = Path::new(env!("CARGO_TARGET_TMPDIR")).join(format!(
+        "service-bad-models-{}-{}",
+        std::process::id(),
+        monotonic_ns()
+    ));
+    std::fs::create_dir_all(&tmp).unwrap();
+
+    let missing = tmp.join("no-such-model");
+    let (status, line) = failed_start(&[], &missing);
+    assert_eq!(status.code(), Some(2), "{line}");
+    assert!(
+        line.contains(&*missing.to_string_lossy()),
+        "names the path: {line}"
+    );
+    assert!(line.contains("manifest.json"), "names the file: {line}");
+
+    let corrupt = tmp.join("corrupt");
+    std::fs::create_dir_all(&corrupt).unwrap();
+    for f in ["manifest.json", "cascade.pt"] {
+        std::fs::copy(model().join(f), corrupt.join(f)).unwrap();
+    }
+    std::fs::write(
+        corrupt.join("cascade.pt"),
+        b"this is not a TorchScript archive",
+    )
+    .unwrap();
+    let (status, line) = failed_start(&[], &corrupt);
+    assert_eq!(status.code(), Some(2), "{line}");
+    assert!(line.contains("cascade.pt"), "names the file: {line}");
+    assert!(line.contains("corrupt"), "says why: {line}");
+
+    let mismatched = tmp.join("mismatched");
+    std::fs::create_dir_all(&mismatched).unwrap();
+    std::fs::copy(model().join("cascade.pt"), mismatched.join("cascade.pt")).unwrap();
+    let manifest = std::fs::read_to_string(model().join("manifest.json")).unwrap();
+    let manifest = manifest.replace("\"input_px\": 176", "\"input_px\": 128");
+    assert!(
+        manifest.contains("\"input_px\": 128"),
+        "test set-up: {manifest}"
+    );
+    std::fs::write(mismatched.join("manifest.json"), manifest).unwrap();
+    let (status, line) = failed_start(&[], &mismatched);
+    assert_eq!(status.code(), Some(2), "{line}");
+    assert!(line.contains("input_px"), "says what: {line}");
+
+    // A bad configuration fails the same way, before loading anything.
+    let (status, line) = failed_start(&["--workers", "0"], model());
+    assert_eq!(status.code(), Some(2), "{line}");
+    assert!(line.contains("workers"), "{line}");
+    std::fs::remove_dir_all(&tmp).unwrap();
+}
+
+#[test]
+fn two_streams_each_consumer_sees_only_its_stream_in_order() {
+    let _turn = serial();
+    let prefix = unique_prefix("svc-two");
+    let _svc = service(
+        &prefix,
+        &[
+            "--streams",
+            "0,1",
+            "--latency-budget-ms",
+            "30000",
+            "--workers",
+            "2",
+        ],
+    );
+    let c0 = Consumer::new(&prefix, 0).expect("consumer 0");
+    let c1 = Consumer::new(&prefix, 1).expect("consumer 1");
+    let mut p0 = producer(&prefix, 0);
+    let mut p1 = producer(&prefix, 1);
+    const N: u64 = 40;
+    // Stream 0 carries a COM hint, stream 1 a box; frames of both interleave.
+    let (mut r0, mut r1) = (Vec::new(), Vec::new());
+    let deadline = Instant::now() + STARTUP;
+    let (mut s0, mut s1) = (0u64, 0u64);
+    while (r0.len() as u64) < N || (r1.len() as u64) < N {
+        assert!(
+            Instant::now() < deadline,
+            "{} + {} results",
+            r0.len(),
+            r1.len()
+        );
+        if s0 < N && s0 - (r0.len() as u64) < 4 {
+            send_frame(&mut p0, s0, HandHint::com_uvd(300.0, 240.0, 455.0));
+            s0 += 1;
+        }
+        if s1 < N && s1 - (r1.len() as u64) < 4 {
+            send_frame(
+                &mut p1,
+                s1,
+                HandHint::bounding_box(250.0, 130.0, 350.0, 290.0),
+            );
+            s1 += 1;
+        }
+        while let Some(r) = c0.next(Duration::from_millis(20)).expect("receive") {
+            r0.push(r);
+        }
+        while let Some(r) = c1.next(Duration::from_millis(20)).expect("receive") {
+            r1.push(r);
+        }
+    }
+    assert_in_order(&r0, 0);
+    assert_in_order(&r1, 1);
+    for r in r0.iter().chain(&r1) {
+        assert_eq!(r.status, Status::OK, "{} {}", r.reason, r.reason_text());
+    }
+    // The COM hint is the centre (back-projected).
+    assert!((r0[0].com[2] - 455.0).abs() < 1e-3, "{:?}", r0[0].com);
+    assert_eq!(c0.try_next().unwrap(), None);
+    assert_eq!(c1.try_next().unwrap(), None);
+}
+
+/// Re-runs this test binary as a consumer process (`helper_consumer` below).
+fn consumer_process(prefix: &str) -> Proc {
+    let mut command = Command::new(std::env::current_exe().expect("test binary"));
+    command
+        .args([
+            "--exact",
+            "helper_consumer",
+            "--ignored",
+            "--nocapture",
+            "--test-threads",
+            "1",
+        ])
+        .env("KINEHAND_HELPER_PREFIX", prefix);
+    let mut p = Proc::spawn("consumer", command);
+    p.expect("ready", STARTUP);
+    p
+}
+
+/// Not a test: the body of the consumer process of `consumer_process`.
+#[test]
+#[ignore = "helper process, started by the tests"]
+fn helper_consumer() {
+    let Ok(prefix) = std::env::var("KINEHAND_HELPER_PREFIX") else {
+        return;
+    };
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    // On a line of its own: libtest has written "test helper_consumer ... " without a newline.
+    println!("\nready");
+    let end = Instant::now() + Duration::from_secs(300);
+    while Instant::now() < end {
+        if let Some(r) = consumer.next(Duration::from_millis(200)).expect("receive") {
+            println!("result {} {}", r.sequence, r.status);
+        }
+    }
+}
+
+#[test]
+fn a_consumer_killed_mid_stream_leaves_the_service_serving() {
+    let _turn = serial();
+    let prefix = unique_prefix("svc-kill");
+    let mut svc = service(&prefix, &["--latency-budget-ms", "30000"]);
+    let watcher = Consumer::new(&prefix, 0).expect("consumer");
+    let mut p = producer(&prefix, 0);
+    let mut i = 0u64;
+
+    let mut victim = consumer_process(&prefix);
+    let mut seen = 0;
+    let deadline = Instant::now() + STARTUP;
+    while seen < 5 {
+        assert!(Instant::now() < deadline, "victim saw {seen} results");
+        exchange(&watcher, 1, 1, |_| send_frame(&mut p, i, HandHint::none()));
+        i += 1;
+        while let Some(l) = victim.line(Duration::from_millis(10)) {
+            seen += usize::from(l.starts_with("result"));
+        }
+    }
+    victim.kill();
+
+    // More results than a dead subscriber's buffer holds.
+    let n = 2 * kinehand_client::transport::qos::RESULTS_SUBSCRIBER_BUFFER as u64;
+    let results = exchange(&watcher, n, 8, |_| {
+        let s = send_frame(&mut p, i, HandHint::none());
+        i += 1;
+        s
+    });
+    assert!(results.iter().all(|r| r.status == Status::OK));
+    assert!(svc.is_running(), "the service survived the killed consumer");
+
+    let fresh = consumer_process(&prefix);
+    let mut seqs = Vec::new();
+    let deadline = Instant::now() + STARTUP;
+    while seqs.len() < 10 {
+        assert!(Instant::now() < deadline, "fresh consumer got {seqs:?}");
+        exchange(&watcher, 1, 1, |_| send_frame(&mut p, i, HandHint::none()));
+        i += 1;
+        while let Some(l) = fresh.line(Duration::from_millis(10)) {
+            if let Some(rest) = l.strip_prefix("result ") {
+                assert!(rest.ends_with(" ok"), "{l}");
+                seqs.push(rest.split(' ').next().unwrap().parse::<u64>().unwrap());
+            }
+        }
+    }
+    assert!(
+        seqs.windows(2).all(|w| w[1] == w[0] + 1),
+        "in order: {seqs:?}"
+    );
+    assert!(svc.is_running());
+}
+
+#[test]
+fn overload_answers_every_frame_and_the_excess_late() {
+    let _turn = serial();
+    let prefix = unique_prefix("svc-overload");
+    const BUDGET_MS: f64 = 5.0;
+    // One worker, batches of one, no window: a queue of 4 frames in front of it.
+    let mut svc = service(
+        &prefix,
+        &[
+            "--latency-budget-ms",
+            "5",
+            "--max-batch",
+            "1",
+            "--batch-window-us",
+            "0",
+        ],
+    );
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    let mut p = producer(&prefix, 0);
+    const N: u64 = 300;
+    // Bursts of up to 14 unanswered frames: far more than one worker takes at once.
+    let mut results = exchange(&consumer, N, 14, |i| {
+        send_frame(&mut p, i, HandHint::none())
+    });
+    let count =
+        |results: &[PoseResult], s: Status| results.iter().filter(|r| r.status == s).count() as u64;
+    let late = count(&results, Status::LATE);
+    // Then calm: one frame at a time, until one is served (each finds an idle worker).
+    for i in N..N + 50 {
+        if results.iter().any(|r| r.status == Status::OK) {
+            break;
+        }
+        results.extend(exchange(&consumer, 1, 1, |_| {
+            send_frame(&mut p, i, HandHint::none())
+        }));
+    }
+    assert_in_order(&results, 0);
+    let n = results.len() as u64;
+    let ok = count(&results, Status::OK);
+    eprintln!("overload: {}", status_counts(&results));
+    assert_eq!(
+        ok + count(&results, Status::LATE),
+        n,
+        "only ok and late: {}",
+        status_counts(&results)
+    );
+    assert!(late > 0, "the excess is late: {}", status_counts(&results));
+    assert!(ok > 0, "frames are served: {}", status_counts(&results));
+    let budget_ns = (BUDGET_MS * 1e6) as u64;
+    for r in &results {
+        // The age when the worker started on it, from the result's own stamps.
+        let age_at_start = r.received_ns - r.capture_ns + r.timings.queue_ns;
+        match r.status {
+            Status::OK => {
+                assert!(
+                    age_at_start <= budget_ns,
+                    "an ok frame started at {age_at_start} ns"
+                );
+                // End to end: the budget plus one frame's work; the margin is for the loaded
+                // machine, not a performance claim.
+                let e2e = r.published_ns - r.capture_ns;
+                assert!(e2e < budget_ns + 2_000_000_000, "e2e {e2e} ns");
+            }
+            _ => {
+                assert!(
+                    r.reason == Reason::OVER_BUDGET || r.reason == Reason::QUEUE_FULL,
+                    "{} {}",
+                    r.reason,
+                    r.reason_text()
+                );
+                if r.reason == Reason::OVER_BUDGET {
+                    assert!(age_at_start > budget_ns, "late at {age_at_start} ns");
+                }
+                assert!(r.pose().is_none());
+            }
+        }
+    }
+    assert!(svc.is_running());
+}
+
+#[test]
+fn a_killed_and_restarted_service_needs_no_clean_up() {
+    let _turn = serial();
+    let prefix = unique_prefix("svc-restart");
+    let mut first = service(&prefix, &["--latency-budget-ms", "30000"]);
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    let mut p = producer(&prefix, 0);
+    let mut i = 0u64;
+    // One frame, its result (others skipped), within `wait`.
+    let mut round_trip = |p: &mut Producer, wait: Duration| -> Option<Status> {
+        let seq = send_frame(p, i, HandHint::none());
+        i += 1;
+        let end = Instant::now() + wait;
+        while Instant::now() < end {
+            if let Some(r) = consumer.next(Duration::from_millis(100)).expect("receive") {
+                if r.sequence == seq {
+                    return Some(r.status);
+                }
+            }
+        }
+        None
+    };
+    for _ in 0..5 {
+        assert_eq!(round_trip(&mut p, RESULT_WAIT), Some(Status::OK));
+    }
+
+    first.kill();
+    // No service: frames go nowhere, but neither side fails.
+    for _ in 0..5 {
+        send_frame(&mut p, 0, HandHint::none());
+    }
+
+    let _second = service(&prefix, &["--latency-budget-ms", "30000"]);
+    let deadline = Instant::now() + STARTUP;
+    while round_trip(&mut p, Duration::from_secs(2)).is_none() {
+        assert!(Instant::now() < deadline, "no result after the restart");
+    }
+    for _ in 0..5 {
+        assert_eq!(round_trip(&mut p, RESULT_WAIT), Some(Status::OK));
+    }
+}
