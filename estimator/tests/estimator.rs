@@ -203,7 +203,7 @@ fn broken_model_folders_fail_at_load_with_their_own_error() {
 }
 
 #[test]
-fn a_batch_of_the_wrong_size_is_an_error_not_a_panic() {
+fn a_batch_of_the_wrong_size_is_an_error_and_nan_pixels_are_background() {
     let dir = tempfile::tempdir().unwrap();
     export(dir.path(), "variable", "none");
     let mut est = Estimator::load(dir.path(), EstimatorOptions::default()).unwrap();
@@ -217,12 +217,15 @@ fn a_batch_of_the_wrong_size_is_an_error_not_a_panic() {
         .estimate(&vec![1.0; 2 * INPUT_LEN], &frames, &mut out[..1])
         .unwrap_err();
     assert!(matches!(err, EstimatorError::OutputSlots { .. }), "{err}");
-    // NaN pixels propagate to non-finite outputs, which are reported, not returned.
-    let err = est
-        .estimate(&vec![f32::NAN; 2 * INPUT_LEN], &frames, &mut out)
-        .unwrap_err();
-    assert!(matches!(err, EstimatorError::BadOutput(_)), "{err}");
-    // The estimator still works afterwards.
+    // NaN pixels count as "no measurement" in the cascade's sampling: the result is finite
+    // and the same as for an all-background crop.
+    est.estimate(&vec![f32::NAN; 2 * INPUT_LEN], &frames, &mut out)
+        .unwrap();
+    let nan = out[0].joints_camera_mm;
     est.estimate(&vec![1.0; 2 * INPUT_LEN], &frames, &mut out)
         .unwrap();
+    for (a, b) in nan.iter().zip(&out[0].joints_camera_mm) {
+        assert!(a.iter().all(|v| v.is_finite()));
+        assert!((a - b).norm() < 1e-6, "{a} vs {b}");
+    }
 }

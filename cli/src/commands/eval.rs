@@ -147,12 +147,12 @@ pub fn run(args: EvalArgs) -> Result<()> {
             "models": reports,
         }))? + "\n",
     )?;
-    let mut csv = String::from("model,joint,mean_mm,seen_mm,unseen_mm\n");
+    let mut csv = String::from("model,joint,mean_mm\n");
     for r in &reports {
         for (j, m) in r.per_joint_mm.iter().enumerate() {
             writeln!(
                 csv,
-                "{},{},{:.3},,",
+                "{},{},{:.3}",
                 r.name,
                 Joint::NAMES[j],
                 m.get().unwrap_or(f64::NAN)
