@@ -2,7 +2,7 @@
 //! test set, seen / unseen decided from the manifest's training subjects, the report files,
 //! and the errors a user can make.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::process::{Command, Output};
 
 fn kinehand(args: &[&str]) -> Output {
@@ -12,25 +12,8 @@ fn kinehand(args: &[&str]) -> Output {
         .expect("run kinehand")
 }
 
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
 fn export(dir: &Path, kind: &str, stages: &str) {
-    let venv = workspace_root().join(".venv/bin/python");
-    let python = if venv.exists() {
-        venv
-    } else {
-        PathBuf::from("python3")
-    };
-    let status = Command::new(python)
-        .args(["-m", "kinehand_training.export_test_model", "--out"])
-        .arg(dir)
-        .args(["--kind", kind, "--stages", stages])
-        .current_dir(workspace_root().join("training"))
-        .status()
-        .expect("run the project's python");
-    assert!(status.success());
+    kinehand_tests::export_test_model(dir, kind, stages);
 }
 
 fn synth(dir: &Path, seed: &str) {

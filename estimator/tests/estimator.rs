@@ -8,31 +8,9 @@ use kinehand_estimator::{Estimate, Estimator, EstimatorError, EstimatorOptions, 
 use kinehand_hand::fkine::HandModel;
 use nalgebra::Vector3;
 use std::path::{Path, PathBuf};
-use std::process::Command;
 
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn python() -> PathBuf {
-    let venv = workspace_root().join(".venv/bin/python");
-    if venv.exists() {
-        venv
-    } else {
-        PathBuf::from("python3")
-    }
-}
-
-/// Export an untrained model of `kind` with `stages` into `dir`.
 fn export(dir: &Path, kind: &str, stages: &str) {
-    let status = Command::new(python())
-        .args(["-m", "kinehand_training.export_test_model", "--out"])
-        .arg(dir)
-        .args(["--kind", kind, "--stages", stages])
-        .current_dir(workspace_root().join("training"))
-        .status()
-        .expect("run the project's python (scripts/env.sh makes .venv)");
-    assert!(status.success(), "export failed");
+    kinehand_tests::export_test_model(dir, kind, stages);
 }
 
 struct Reference {

@@ -1,6 +1,7 @@
 //! Helpers shared by the cross-component tests in `tests/`.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
+use std::process::Command;
 
 /// The workspace root.
 pub fn workspace_root() -> PathBuf {
@@ -16,4 +17,20 @@ pub fn python() -> PathBuf {
         Some(p) => p.into(),
         None => workspace_root().join(".venv/bin/python"),
     }
+}
+
+/// Export an untrained cascade of `kind` with `stages` ("box,rot,scale" or "none") into `dir`,
+/// exactly as training exports one (`python -m kinehand_training.export_test_model`).
+pub fn export_test_model(dir: &Path, kind: &str, stages: &str) {
+    let status = Command::new(python())
+        .args(["-m", "kinehand_training.export_test_model", "--out"])
+        .arg(dir)
+        .args(["--kind", kind, "--stages", stages])
+        .current_dir(workspace_root().join("training"))
+        .status()
+        .expect("run the project's python (scripts/env.sh makes .venv)");
+    assert!(
+        status.success(),
+        "export of a {kind} {stages} test model failed"
+    );
 }
