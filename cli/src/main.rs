@@ -1,4 +1,8 @@
 //! `kinehand`: one tool, one subcommand module each.
+//!
+//! Started under the name `kinehand-service` (argv[0]), the binary is the service program
+//! itself ([`kinehand_service::cli_main`]): `demo` and `bench` start their service that way,
+//! so it is always the same build as the tool (same wire version) and needs no second binary.
 
 use clap::{Parser, Subcommand};
 
@@ -23,8 +27,18 @@ enum Command {
     Score(commands::score::ScoreArgs),
     /// Run exported models over prepared test shards: the paper's tables, seen / unseen.
     Eval(commands::eval::EvalArgs),
-    /// Hand-model demo: random hands through FKINE and back through IK.
+    /// The live demo: the service, a synthetic camera and a watcher for a few seconds; a
+    /// summary and PNG snapshots of the estimated skeletons.
     Demo(commands::demo::DemoArgs),
+    /// Hand-model demo: random hands through FKINE and back through IK.
+    HandDemo(commands::hand_demo::HandDemoArgs),
+    /// Send depth frames to the service: synthetic motion or a dataset replay.
+    #[command(subcommand)]
+    Camera(commands::camera::CameraCommand),
+    /// Print a stream's results once a second: rate, latency, statuses, error vs ground truth.
+    Watch(commands::watch::WatchArgs),
+    /// Load generator: offered vs sustained frames/s, latency, lost, late, CPU.
+    Bench(commands::bench::BenchArgs),
     /// Write the golden FKINE vectors both test suites read.
     Golden(commands::golden::GoldenArgs),
     /// A PNG of a frame or its pre-processed crop with the labels drawn on it.
@@ -34,12 +48,36 @@ enum Command {
     Data(commands::data::DataCommand),
 }
 
-fn main() -> anyhow::Result<()> {
+/// The argv[0] under which this binary runs the service.
+pub const SERVICE_ARG0: &str = "kinehand-service";
+
+fn main() -> std::process::ExitCode {
+    let arg0 = std::env::args_os().next().unwrap_or_default();
+    if std::path::Path::new(&arg0).file_name() == Some(std::ffi::OsStr::new(SERVICE_ARG0)) {
+        return kinehand_service::cli_main();
+    }
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            // What `main() -> anyhow::Result` prints: the error and its causes.
+            eprintln!("Error: {e:?}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
+    // iceoryx2 warns on stderr that no config file exists; IOX2_LOG_LEVEL=info brings it back.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     match Cli::parse().command {
         Command::Fit(a) => commands::fit::run(a),
         Command::Score(a) => commands::score::run(a),
         Command::Eval(a) => commands::eval::run(a),
         Command::Demo(a) => commands::demo::run(a),
+        Command::HandDemo(a) => commands::hand_demo::run(a),
+        Command::Camera(c) => commands::camera::run(c),
+        Command::Watch(a) => commands::watch::run(a),
+        Command::Bench(a) => commands::bench::run(a),
         Command::Golden(a) => commands::golden::run(a),
         Command::View(a) => commands::view::run(a),
         Command::Data(c) => commands::data::run(c),

@@ -119,6 +119,75 @@ fn eval_splits_seen_and_unseen_and_writes_the_report() {
 }
 
 #[test]
+fn two_models_of_one_variant_are_told_apart_in_the_tables() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    synth(&data, "4");
+    let mut models = Vec::new();
+    for (name, steps) in [("short", "100"), ("long", "200"), ("long-again", "200")] {
+        let m = dir.path().join(name);
+        export(&m, "variable", "box,rot,scale");
+        let p = m.join("manifest.json");
+        let mut v: serde_json::Value = serde_json::from_slice(&std::fs::read(&p).unwrap()).unwrap();
+        v["training"]["steps"] = serde_json::json!({ "param": steps.parse::<u64>().unwrap() });
+        std::fs::write(&p, serde_json::to_string(&v).unwrap()).unwrap();
+        models.push(m);
+    }
+    let mut args = vec!["eval".to_string()];
+    for m in &models {
+        args.extend(["--model".to_string(), m.display().to_string()]);
+    }
+    let out = dir.path().join("report");
+    args.extend([
+        "--data".into(),
+        data.display().to_string(),
+        "--out".into(),
+        out.display().to_string(),
+    ]);
+    let text = stdout(&kinehand(
+        &args.iter().map(String::as_str).collect::<Vec<_>>(),
+    ));
+    let title = "Variable Hand CNN with Box+Rot+ScaleNet";
+    assert!(
+        text.contains(&format!("| {title}, ParamNet 100 steps |")),
+        "{text}"
+    );
+    // Same variant and budget: the folder tells them apart.
+    for m in &models[1..] {
+        let row = format!("| {title}, ParamNet 200 steps ({}) |", m.display());
+        assert!(text.contains(&row), "{row} in {text}");
+    }
+}
+
+#[test]
+fn table_one_lists_every_cnn_without_cascade_whatever_its_title() {
+    let dir = tempfile::tempdir().unwrap();
+    let data = dir.path().join("data");
+    synth(&data, "4");
+    let (a, b) = (dir.path().join("a"), dir.path().join("b"));
+    export(&a, "variable", "none");
+    export(&b, "variable", "none");
+    let text = stdout(&kinehand(&[
+        "eval",
+        "--model",
+        a.to_str().unwrap(),
+        "--model",
+        b.to_str().unwrap(),
+        "--data",
+        data.to_str().unwrap(),
+        "--out",
+        dir.path().join("report").to_str().unwrap(),
+    ]));
+    let table = &text[text.find("## Table I ").unwrap()..text.find("## Table II").unwrap()];
+    for m in [&a, &b] {
+        assert!(
+            table.contains(&format!("| Variable Hand CNN ({}) |", m.display())),
+            "{table}"
+        );
+    }
+}
+
+#[test]
 fn eval_reports_a_missing_model_or_empty_data_clearly() {
     let dir = tempfile::tempdir().unwrap();
     let data = dir.path().join("d");

@@ -124,8 +124,8 @@ fn bad_arguments_fail_with_a_clear_message() {
 }
 
 #[test]
-fn the_demo_recovers_random_hands() {
-    let o = kinehand(&["demo", "--hands", "50"]);
+fn the_hand_demo_recovers_random_hands() {
+    let o = kinehand(&["hand-demo", "--hands", "50"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let line = last_line(&o);
     assert!(line.starts_with("demo: 50 hands, IK residual "), "{line}");

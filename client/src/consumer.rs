@@ -16,7 +16,7 @@ use crate::transport::{self as tp, EventService, Ipc, Receiver, ResultsService, 
 /// [`SynchronousMultiplexing`] — and call [`Consumer::try_next`] / [`Consumer::latest`] when
 /// it fires.
 ///
-/// Results are copied out of shared memory (696 bytes), so nothing is held between calls.
+/// Results are copied out of shared memory (704 bytes), so nothing is held between calls.
 /// A consumer that falls more than 256 results behind loses the oldest (safe overflow: the
 /// service never waits for a consumer); sequence numbers show the gap.
 #[derive(Debug)]

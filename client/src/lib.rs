@@ -59,18 +59,22 @@
 //! ```
 //!
 //! Between them runs the service — or, for trying the library without a model,
-//! `kinehand-echo serve` (this crate's binary), which answers every frame after validating it
-//! (ground truth or the hint's centre stands in for the pose). `examples/pipeline.rs` is this
-//! example runnable (`-- producer` / `-- consumer`, one terminal each, with
-//! `cargo run -p kinehand-client --bin kinehand-echo -- serve` in a third);
-//! `client/tests/processes.rs` runs it with real processes, and also kills a consumer with
-//! SIGKILL to show that the others carry on and a new consumer attaches.
+//! `kinehand-echo serve` (this crate's binary, the program in [`echo`]), which answers every
+//! frame after validating it (ground truth or the hint's centre stands in for the pose).
+//! `examples/pipeline.rs` is this example runnable (`-- producer` / `-- consumer`, one
+//! terminal each, with `cargo run -p kinehand-client --bin kinehand-echo -- serve` in a
+//! third); the workspace's `tests/tests/client_processes.rs` runs it with real processes, and
+//! also kills a consumer with SIGKILL to show that the others carry on and a new consumer
+//! attaches.
 //!
 //! # Behaviour worth knowing
 //!
 //! - Nobody waits for anybody: buffers overflow safely (oldest sample dropped), so a slow
 //!   consumer cannot stall the service and a stalled service cannot stall the camera. The
 //!   [`transport`] docs give the buffer sizes and why.
+//! - A producer that exits right after sending loses nothing: it waits, on drop, for the
+//!   service's answer to its last frame (bounded; [`Producer::flush`] does it on demand),
+//!   because iceoryx2 removes a publisher's unread frames with it.
 //! - Start order does not matter and restarts need no clean-up: whichever side comes first
 //!   creates the services, creating a node removes what killed processes left behind
 //!   (iceoryx2 dead-node clean-up), and ports reconnect to new peers by themselves.
@@ -81,6 +85,7 @@
 #![forbid(unsafe_code)]
 
 mod consumer;
+pub mod echo;
 mod error;
 mod producer;
 pub mod transport;

@@ -1,11 +1,14 @@
+use std::time::{Duration, Instant};
+
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
-use kinehand_proto::{monotonic_ns, FrameHeader, MAX_HEIGHT, MAX_PIXELS, MAX_WIDTH};
+use kinehand_proto::{monotonic_ns, FrameHeader, PoseResult, MAX_HEIGHT, MAX_PIXELS, MAX_WIDTH};
 
 use crate::error::{transport, Error, Result};
-use crate::transport::{self as tp, EventService, FramesService, Ipc};
+use crate::transport::{self as tp, EventService, FramesService, Ipc, ResultsService};
 
 /// Writes depth frames of one stream into shared memory (camera side).
 ///
@@ -16,15 +19,37 @@ use crate::transport::{self as tp, EventService, FramesService, Ipc};
 /// Frames up to `max_width × max_height` come from memory allocated at creation; a larger
 /// frame (up to [`MAX_WIDTH`] × [`MAX_HEIGHT`]) makes iceoryx2 allocate a bigger segment
 /// (power-of-two growth), once, at the cost of that one loan.
+///
+/// # Leaving without losing frames
+///
+/// A sent frame lives in the producer's shared memory until the service has taken it, and
+/// iceoryx2 removes that memory with the publisher. The first send already reaches a service
+/// that is subscribed, but the service maps a new producer's memory only when it next looks
+/// for publishers (on its next wake), so a producer that sends a burst and exits at once could
+/// take its frames with it, unread (iceoryx2 issue #39). The service's
+/// answer is the acknowledgement: a producer also subscribes to its stream's results (from
+/// creation, so no answer passes unseen), [`Producer::flush`] waits for the answer to the last
+/// frame sent, and dropping a producer does that for at most [`Producer::linger`]
+/// ([`Producer::DEFAULT_LINGER`]) while a service is attached.
 #[derive(Debug)]
 pub struct Producer {
     stream: u32,
     next_sequence: u64,
+    /// The sequence of the last frame sent whose answer has not been seen yet.
+    unanswered: Option<u64>,
+    linger: Duration,
     template: FrameHeader,
     publisher: Publisher<Ipc, [u16], FrameHeader>,
     notifier: Notifier<Ipc>,
+    /// The stream's results, read only to see the service's answers (see the type docs).
+    /// No listener until [`Producer::flush`] has to wait: the service would otherwise wake
+    /// this producer (a system call) for every result it publishes.
+    answers: Subscriber<Ipc, PoseResult, ()>,
     // Ports must not outlive their services and node; kept here in drop order after them.
-    _services: (FramesService, EventService),
+    frames: FramesService,
+    results: ResultsService,
+    results_event: EventService,
+    _frames_event: EventService,
     _node: Node<Ipc>,
 }
 
@@ -70,11 +95,22 @@ fn check_size(width: u32, height: u32) -> Result<()> {
 }
 
 impl Producer {
+    /// How long dropping a producer waits, at most, for the answer to its last frame: far
+    /// above a frame's time in the service (the latency budget, 20 ms by default), short
+    /// enough not to hold up an application that quits while the service is gone.
+    pub const DEFAULT_LINGER: Duration = Duration::from_secs(2);
+
     /// A producer for `stream` under `prefix` ([`kinehand_proto::DEFAULT_PREFIX`] in
     /// production), with shared memory preallocated for frames up to `max_width × max_height`.
     pub fn new(prefix: &str, stream: u32, max_width: u32, max_height: u32) -> Result<Self> {
         check_size(max_width, max_height)?;
         let node = tp::node("kinehand-producer")?;
+        // The results subscriber first: it must exist before the first frame is sent.
+        let (results, results_event) = tp::open_results(&node, prefix, stream)?;
+        let answers = results
+            .subscriber_builder()
+            .create()
+            .map_err(transport("create results subscriber"))?;
         let (frames, event) = tp::open_frames(&node, prefix, stream)?;
         let publisher = frames
             .publisher_builder()
@@ -90,15 +126,83 @@ impl Producer {
         Ok(Self {
             stream,
             next_sequence: 0,
+            unanswered: None,
+            linger: Self::DEFAULT_LINGER,
             template: FrameHeader {
                 stream,
                 ..FrameHeader::default()
             },
             publisher,
             notifier,
-            _services: (frames, event),
+            answers,
+            frames,
+            results,
+            results_event,
+            _frames_event: event,
             _node: node,
         })
+    }
+
+    /// Sets how long dropping the producer waits, at most, for the answer to its last frame
+    /// (see [`Producer::flush`]); zero leaves at once.
+    pub fn set_linger(&mut self, linger: Duration) {
+        self.linger = linger;
+    }
+
+    /// How long dropping the producer waits, at most, for the answer to its last frame.
+    pub fn linger(&self) -> Duration {
+        self.linger
+    }
+
+    /// Waits up to `timeout` until the service has answered the last frame sent — and so,
+    /// results coming in frame order, every frame before it. `Ok(true)` when it has (or
+    /// nothing is outstanding), `Ok(false)` when the time ran out. Afterwards the frames no
+    /// longer need this producer's shared memory, so it may be dropped without losing any.
+    pub fn flush(&mut self, timeout: Duration) -> Result<bool> {
+        if self.unanswered.is_none() || self.take_answers()? {
+            return Ok(true);
+        }
+        let deadline = Instant::now() + timeout;
+        // Created before looking again, so an answer published from here on wakes it.
+        let listener = self
+            .results_event
+            .listener_builder()
+            .create()
+            .map_err(transport("create results listener"))?;
+        loop {
+            if self.take_answers()? {
+                return Ok(true);
+            }
+            let left = deadline.saturating_duration_since(Instant::now());
+            if left.is_zero() {
+                return Ok(false);
+            }
+            // A wake by a signal or for an answer already taken just looks again.
+            tp::wait(&listener, left, "wait for answers")?;
+        }
+    }
+
+    /// Takes the queued answers; `true` once the last frame's is among them.
+    fn take_answers(&mut self) -> Result<bool> {
+        while let Some(sample) = self
+            .answers
+            .receive()
+            .map_err(transport("receive answers"))?
+        {
+            // Older answers (or another producer's on the same stream) are passed over.
+            if Some(sample.payload().sequence) == self.unanswered {
+                self.unanswered = None;
+                return Ok(true);
+            }
+        }
+        Ok(self.unanswered.is_none())
+    }
+
+    /// Whether something takes this stream's frames and something publishes its results: a
+    /// service that could answer (a frames reader alone, e.g. a recorder, never will).
+    fn service_attached(&self) -> bool {
+        self.frames.dynamic_config().number_of_subscribers() > 0
+            && self.results.dynamic_config().number_of_publishers() > 0
     }
 
     /// Sets the intrinsics written into every following loan's header.
@@ -171,7 +275,20 @@ impl Producer {
         let sequence = header.sequence;
         loan.sample.send().map_err(transport("send frame"))?;
         self.next_sequence = sequence.wrapping_add(1);
+        self.unanswered = Some(sequence);
         self.notifier.notify().map_err(transport("notify frames"))?;
         Ok(sequence)
+    }
+}
+
+impl Drop for Producer {
+    /// Waits (at most [`Producer::linger`]) for the answer to the last frame when a service
+    /// is attached (frames subscribed, results published), so that frames it has not taken
+    /// yet are not removed with this producer's shared memory (see the type docs).
+    fn drop(&mut self) {
+        if self.unanswered.is_some() && !self.linger.is_zero() && self.service_attached() {
+            // Nothing to report an error to; leaving is all that is left to do.
+            let _ = self.flush(self.linger);
+        }
     }
 }

@@ -25,8 +25,10 @@
 //!   Each producer's shared memory holds `4 × (16 + 32) + loans` frames (≈ 120 MB at 640×480),
 //!   so the subscriber count stays small: the service, a watcher, a recorder, one spare.
 //!   Two publishers allow a restarted producer while the dead one awaits clean-up.
-//! - *Results*: small (696 bytes), so a deep buffer is cheap: a consumer may look away for
-//!   256 frames (≈ 0.3 s at 800 FPS) without losing one. Sixteen consumers per stream.
+//! - *Results*: small (704 bytes), so a deep buffer is cheap: a consumer may look away for
+//!   256 frames (≈ 0.3 s at 800 FPS) without losing one. Sixteen subscribers per stream:
+//!   consumers, and one per producer, which watches for the answers to its own frames (see
+//!   [`Producer`](crate::Producer), "Leaving without losing frames").
 //! - *No history* anywhere: a late joiner wants live data, not stale frames. (iceoryx2
 //!   delivers history only when the publisher next sends, so for the once-a-second stats it
 //!   would not even arrive sooner than the next message.)
@@ -213,7 +215,7 @@ pub fn open_stats(node: &Node<Ipc>, prefix: &str) -> Result<(StatsService, Event
 /// Blocks on `listener` up to `timeout`, consuming the notifications. `Ok(false)` when a
 /// signal interrupted the wait: the caller returns "nothing yet" so an application with its
 /// own SIGINT handler gets control back promptly instead of after the whole timeout.
-fn wait(listener: &Listener<Ipc>, timeout: Duration, op: &'static str) -> Result<bool> {
+pub(crate) fn wait(listener: &Listener<Ipc>, timeout: Duration, op: &'static str) -> Result<bool> {
     match listener.timed_wait(|_| {}, timeout) {
         Ok(_) => Ok(true),
         Err(ListenerWaitError::InterruptSignal) => Ok(false),

@@ -145,7 +145,7 @@ impl Crop {
 pub struct Preprocessor {
     pub cube: CubeConfig,
     zbuf: Vec<f32>,
-    spans: Vec<(usize, usize)>,
+    median: MedianScratch,
     /// Per window column u: (u − cx)/fx times R_CAM's first column (scratch).
     ray_x: Vec<Vector3<f64>>,
 }
@@ -155,7 +155,7 @@ impl Preprocessor {
         Preprocessor {
             cube,
             zbuf: Vec::new(),
-            spans: Vec::new(),
+            median: MedianScratch::default(),
             ray_x: Vec::new(),
         }
     }
@@ -298,16 +298,27 @@ impl Preprocessor {
         out.image.clear();
         out.image.resize(n * n, 1.0);
         let scale = 1.0 / half as f32;
-        median3x3(&self.zbuf, n, &mut out.image, scale, &mut self.spans);
+        median3x3(&self.zbuf, n, &mut out.image, scale, &mut self.median);
         Ok(())
     }
 }
 
+/// Scratch of [`median3x3`]: the rows' measured spans and the z-buffer with a border.
+#[derive(Debug, Clone, Default)]
+struct MedianScratch {
+    spans: Vec<(usize, usize)>,
+    padded: Vec<f32>,
+}
+
+/// Lanes of the median: eight neighbouring cells at once (one AVX2 register of f32).
+const LANES: usize = 8;
+
 /// 3×3 median of the z-buffer (empty cells count as background), normalized by `scale`;
-/// background and empty cells become +1. `spans` is scratch.
-fn median3x3(zbuf: &[f32], n: usize, out: &mut [f32], scale: f32, spans: &mut Vec<(usize, usize)>) {
+/// background and empty cells become +1.
+fn median3x3(zbuf: &[f32], n: usize, out: &mut [f32], scale: f32, scratch: &mut MedianScratch) {
     // Each row's measured span: windows outside the spans of their three rows hold no
     // measurement, so their median is background. Most of the crop is, so it needs no work.
+    let spans = &mut scratch.spans;
     spans.clear();
     spans.extend(zbuf.chunks_exact(n).map(|row| {
         match (
@@ -318,6 +329,15 @@ fn median3x3(zbuf: &[f32], n: usize, out: &mut [f32], scale: f32, spans: &mut Ve
             _ => (usize::MAX, 0),
         }
     }));
+    // The z-buffer inside a border of empty cells (and slack for the last lanes): every
+    // window reads three plain slices, no bounds tests, whatever the cell.
+    let w = n + 2;
+    let padded = &mut scratch.padded;
+    padded.clear();
+    padded.resize(w * w + LANES, f32::INFINITY);
+    for (j, row) in zbuf.chunks_exact(n).enumerate() {
+        padded[(j + 1) * w + 1..(j + 1) * w + 1 + n].copy_from_slice(row);
+    }
     out.fill(1.0);
     for j in 0..n {
         let (mut lo, mut hi) = (usize::MAX, 0);
@@ -328,46 +348,54 @@ fn median3x3(zbuf: &[f32], n: usize, out: &mut [f32], scale: f32, spans: &mut Ve
         if lo > hi {
             continue;
         }
-        let inner_row = j >= 1 && j + 1 < n;
-        for i in lo.saturating_sub(1)..=(hi + 1).min(n - 1) {
-            let mut win = [f32::INFINITY; 9];
-            let mut filled = 0;
-            if inner_row && i >= 1 && i + 1 < n {
-                // Away from the border: three slices, no per-cell bounds tests.
-                for (r, row) in win.chunks_exact_mut(3).enumerate() {
-                    let start = (j + r - 1) * n + i - 1;
-                    row.copy_from_slice(&zbuf[start..start + 3]);
-                }
-                filled = win.iter().filter(|v| v.is_finite()).count();
-            } else {
-                let mut k = 0;
-                for jj in j as i64 - 1..=j as i64 + 1 {
-                    for ii in i as i64 - 1..=i as i64 + 1 {
-                        if jj >= 0 && ii >= 0 && (jj as usize) < n && (ii as usize) < n {
-                            let v = zbuf[jj as usize * n + ii as usize];
-                            filled += usize::from(v.is_finite());
-                            win[k] = v;
-                        }
-                        k += 1;
-                    }
+        let end = (hi + 1).min(n - 1);
+        let mut i = lo.saturating_sub(1);
+        while i <= end {
+            // Window (j, i) covers grid rows j-1..=j+1, i.e. padded rows j..=j+2, and padded
+            // columns i..=i+2; lane l is cell i + l.
+            let mut v = [[0f32; LANES]; 9];
+            for r in 0..3 {
+                let row = &padded[(j + r) * w + i..(j + r) * w + i + LANES + 2];
+                for c in 0..3 {
+                    v[3 * r + c].copy_from_slice(&row[c..c + LANES]);
                 }
             }
-            // Fewer than five measured cells: the median is empty, i.e. background.
-            if filled >= 5 {
-                out[j * n + i] = (median9(&mut win) * scale).clamp(-1.0, 1.0);
+            let mut filled = [0f32; LANES];
+            for cell in &v {
+                filled = std::array::from_fn(|l| {
+                    filled[l] + if cell[l] < f32::INFINITY { 1.0 } else { 0.0 }
+                });
             }
+            let median = median9_lanes(&mut v);
+            let lanes = (end + 1 - i).min(LANES);
+            for (l, o) in out[j * n + i..j * n + i + lanes].iter_mut().enumerate() {
+                // Fewer than five measured cells: the median is empty, i.e. background.
+                if filled[l] >= 5.0 {
+                    *o = (median[l] * scale).clamp(-1.0, 1.0);
+                }
+            }
+            i += LANES;
         }
     }
 }
 
-/// Median of nine values by a fixed exchange network (Paeth's, 19 exchanges), branch-free.
-fn median9(p: &mut [f32; 9]) -> f32 {
-    let [mut p0, mut p1, mut p2, mut p3, mut p4, mut p5, mut p6, mut p7, mut p8] = *p;
+type Lanes = [f32; LANES];
+
+/// Median of nine values by a fixed exchange network (Paeth's, 19 exchanges), on eight
+/// windows at once: whole-array min / max that compile to vector instructions. The values are
+/// finite or +∞, never NaN, so a compare-and-select is an exact min / max.
+fn median9_lanes(v: &mut [Lanes; 9]) -> Lanes {
+    #[inline(always)]
+    fn lo_hi(a: Lanes, b: Lanes) -> (Lanes, Lanes) {
+        (
+            std::array::from_fn(|l| if a[l] < b[l] { a[l] } else { b[l] }),
+            std::array::from_fn(|l| if a[l] < b[l] { b[l] } else { a[l] }),
+        )
+    }
+    let [mut p0, mut p1, mut p2, mut p3, mut p4, mut p5, mut p6, mut p7, mut p8] = *v;
     macro_rules! s {
         ($a:ident, $b:ident) => {
-            let lo = $a.min($b);
-            $b = $a.max($b);
-            $a = lo;
+            ($a, $b) = lo_hi($a, $b);
         };
     }
     s!(p1, p2);
@@ -389,7 +417,7 @@ fn median9(p: &mut [f32; 9]) -> f32 {
     s!(p4, p2);
     s!(p6, p4);
     s!(p4, p2);
-    *p = [p0, p1, p2, p3, p4, p5, p6, p7, p8];
+    *v = [p0, p1, p2, p3, p4, p5, p6, p7, p8];
     p4
 }
 
@@ -403,14 +431,24 @@ mod tests {
     fn the_median_network_finds_the_median() {
         let mut state = 12345u32;
         for _ in 0..2000 {
-            let mut v = [0f32; 9];
-            for x in v.iter_mut() {
-                state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
-                *x = (state >> 16) as f32;
+            let mut v = [[0f32; LANES]; 9];
+            for cell in v.iter_mut() {
+                for x in cell.iter_mut() {
+                    state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+                    // a few empty (+∞) cells, as in the z-buffer
+                    *x = if state >> 29 == 0 {
+                        f32::INFINITY
+                    } else {
+                        (state >> 16) as f32
+                    };
+                }
             }
-            let mut sorted = v;
-            sorted.sort_by(f32::total_cmp);
-            assert_eq!(median9(&mut v), sorted[4]);
+            let medians = median9_lanes(&mut v.clone());
+            for (l, &m) in medians.iter().enumerate() {
+                let mut sorted: Vec<f32> = v.iter().map(|cell| cell[l]).collect();
+                sorted.sort_by(f32::total_cmp);
+                assert_eq!(m, sorted[4]);
+            }
         }
     }
 
@@ -429,7 +467,13 @@ mod tests {
             })
             .collect();
         let mut out = vec![0.0; n * n];
-        median3x3(&zbuf, n, &mut out, 1.0 / 500.0, &mut Vec::new());
+        median3x3(
+            &zbuf,
+            n,
+            &mut out,
+            1.0 / 500.0,
+            &mut MedianScratch::default(),
+        );
         for j in 0..n {
             for i in 0..n {
                 let mut w: Vec<f32> = Vec::new();

@@ -17,7 +17,7 @@
 
 mod manifest;
 
-pub use manifest::{Kind, Manifest, Net, Stage, Variant};
+pub use manifest::{Entry, Kind, Manifest, Net, Stage, Variant};
 
 use kinehand_data::preprocess::CubeFrame;
 use kinehand_hand::fkine::{HandModel, Joints};
@@ -31,6 +31,44 @@ use thiserror::Error;
 pub const INPUT_PX: usize = 176;
 /// Values per input crop.
 pub const INPUT_LEN: usize = INPUT_PX * INPUT_PX;
+/// The crop pooled by 2: the ParamNet window's source.
+pub const HALF_PX: usize = INPUT_PX / 2;
+/// The crop pooled by 4: BoxNet's input and the Rot/ScaleNet windows' source.
+pub const QUARTER_PX: usize = INPUT_PX / 4;
+
+/// A value below this is a measured depth; background is +1 (the cascade's own threshold,
+/// training/kinehand_training/geometry.py `pool_depth`).
+const MEASURED_BELOW: f32 = (1.0f64 - 1e-3) as f32;
+
+/// Average-pools an `n`×`n` depth image by 2 over measured pixels only, exactly as the
+/// cascade's `pool_depth(x, 2)` (same sums in the same order, so the same bits): a 2×2 block
+/// with fewer than 2 measured pixels is background (+1), else the mean of its measured ones.
+/// Non-finite pixels count as not measured. `dst` holds (n/2)² values.
+pub fn pool_depth2(src: &[f32], n: usize, dst: &mut [f32]) {
+    let m = n / 2;
+    debug_assert!(src.len() >= n * n && dst.len() >= m * m);
+    let take = |v: f32| -> (f32, f32) {
+        if v < MEASURED_BELOW {
+            (v, 1.0)
+        } else {
+            (0.0, 0.0)
+        }
+    };
+    for (j, out_row) in dst[..m * m].chunks_exact_mut(m).enumerate() {
+        let top = &src[2 * j * n..2 * j * n + n];
+        let bottom = &src[(2 * j + 1) * n..(2 * j + 1) * n + n];
+        for (i, out) in out_row.iter_mut().enumerate() {
+            let (a, wa) = take(top[2 * i]);
+            let (b, wb) = take(top[2 * i + 1]);
+            let (c, wc) = take(bottom[2 * i]);
+            let (d, wd) = take(bottom[2 * i + 1]);
+            // (columns first, then rows: the graph's order of the strided sums)
+            let depth = (a + b) + (c + d);
+            let weight = (wa + wb) + (wc + wd);
+            *out = if weight < 2.0 { 1.0 } else { depth / weight };
+        }
+    }
+}
 
 #[derive(Debug, Error)]
 #[non_exhaustive]
@@ -129,6 +167,9 @@ pub struct Estimator {
     t: Vec<f32>,
     alpha: Vec<f32>,
     s: Vec<f32>,
+    /// The batch pooled by 2 and 4 for [`Entry::ForwardPooled`] (reused between calls).
+    half: Vec<f32>,
+    quarter: Vec<f32>,
 }
 
 impl std::fmt::Debug for Estimator {
@@ -166,6 +207,8 @@ impl Estimator {
             t: Vec::new(),
             alpha: Vec::new(),
             s: Vec::new(),
+            half: Vec::new(),
+            quarter: Vec::new(),
         };
         if options.warmup_batch > 0 {
             // Background everywhere: a valid input that exercises every stage.
@@ -259,11 +302,36 @@ impl Estimator {
     /// The module on `b` images; outputs into the host buffers, shapes and values checked.
     fn forward(&mut self, images: &[f32], b: usize) -> Result<()> {
         let _guard = tch::no_grad_guard();
-        let n = INPUT_PX as i64;
-        let input = tch::Tensor::from_slice(images)
-            .view([b as i64, n, n])
-            .to_device(self.device);
-        let result = self.module.forward_is(&[tch::IValue::Tensor(input)])?;
+        let result = match self.manifest.entry {
+            Entry::Forward => {
+                let n = INPUT_PX as i64;
+                let input = tch::Tensor::from_slice(images)
+                    .view([b as i64, n, n])
+                    .to_device(self.device);
+                self.module.forward_is(&[tch::IValue::Tensor(input)])?
+            }
+            Entry::ForwardPooled => {
+                let (h, q) = (HALF_PX * HALF_PX, QUARTER_PX * QUARTER_PX);
+                self.half.resize(b * h, 0.0);
+                self.quarter.resize(b * q, 0.0);
+                for ((image, half), quarter) in images
+                    .chunks_exact(INPUT_LEN)
+                    .zip(self.half.chunks_exact_mut(h))
+                    .zip(self.quarter.chunks_exact_mut(q))
+                {
+                    pool_depth2(image, INPUT_PX, half);
+                    pool_depth2(half, HALF_PX, quarter);
+                }
+                let tensor = |data: &[f32], px: usize| {
+                    tch::Tensor::from_slice(data)
+                        .view([b as i64, 1, px as i64, px as i64])
+                        .to_device(self.device)
+                };
+                let half = tch::IValue::Tensor(tensor(&self.half, HALF_PX));
+                let quarter = tch::IValue::Tensor(tensor(&self.quarter, QUARTER_PX));
+                self.module.method_is("forward_pooled", &[half, quarter])?
+            }
+        };
         let tensors = match result {
             tch::IValue::Tuple(v) if v.len() == 4 => v,
             other => {
@@ -335,4 +403,33 @@ pub fn params_to_camera(
     }
     debug_assert_eq!(q.0.len(), N_PARAMS);
     q
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn pooling_averages_measured_pixels_and_needs_two_of_four() {
+        let bg = 1.0;
+        #[rustfmt::skip]
+        let src = [
+            0.2, 0.4,   bg, -0.5,
+            0.6, bg,    bg,  bg,
+            f32::NAN, 0.1, -1.0, -0.5,
+            bg, 0.3,    0.0,  0.5,
+        ];
+        let mut dst = [0.0f32; 4];
+        pool_depth2(&src, 4, &mut dst);
+        // three measured: their mean; one: background; NaN is not measured; four: their mean
+        assert_eq!(
+            dst,
+            [(0.2f32 + 0.4 + 0.6) / 3.0, 1.0, (0.1f32 + 0.3) / 2.0, -0.25]
+        );
+        // a value at the threshold counts as background
+        let edge = [0.999, 0.999, 0.5, 0.5];
+        let mut one = [0.0f32];
+        pool_depth2(&edge, 2, &mut one);
+        assert_eq!(one, [0.5]);
+    }
 }

@@ -79,6 +79,18 @@ impl Variant {
 }
 
 /// The parts of the manifest the Rust side uses; the rest (training record) is kept as JSON.
+/// Which entry of the TorchScript module the estimator calls.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum Entry {
+    /// `forward(images)` on the (B, 176, 176) crops (exports before the pooled entry).
+    #[default]
+    Forward,
+    /// `forward_pooled(half, quarter)` on the crops pooled by 2 and 4 over measured pixels
+    /// ([`crate::pool_depth2`]), which the estimator computes per frame.
+    ForwardPooled,
+}
+
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct Manifest {
     pub format: String,
@@ -95,6 +107,8 @@ pub struct Manifest {
     pub mean_bone_sum_mm: f64,
     pub mean_shape: Vec<f64>,
     pub training: serde_json::Value,
+    #[serde(default)]
+    pub entry: Entry,
     #[serde(default)]
     pub export: serde_json::Value,
     /// The TorchScript file, from `export.file` (default `cascade.pt`).

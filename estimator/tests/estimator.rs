@@ -4,7 +4,9 @@
 //! folder can be wrong fails at load with its own error.
 
 use kinehand_data::preprocess::{CubeConfig, CubeFrame};
-use kinehand_estimator::{Estimate, Estimator, EstimatorError, EstimatorOptions, Kind, INPUT_LEN};
+use kinehand_estimator::{
+    Entry, Estimate, Estimator, EstimatorError, EstimatorOptions, Kind, INPUT_LEN,
+};
 use kinehand_hand::fkine::HandModel;
 use nalgebra::Vector3;
 use std::path::{Path, PathBuf};
@@ -100,6 +102,35 @@ fn run_against_python(kind: &str, stages: &str) {
 #[test]
 fn variable_hand_cascade_matches_the_eager_python_model() {
     run_against_python("variable", "box,rot,scale");
+}
+
+#[test]
+fn the_pooled_entry_gives_what_the_image_entry_gives() {
+    // Exports carry both entries; the manifest picks one. Rust's pooling must feed the
+    // module what its own pooling (inside `forward`) computes.
+    let dir = tempfile::tempdir().unwrap();
+    export(dir.path(), "variable", "box,rot,scale");
+    let r = reference(dir.path());
+    let frames = frames(r.batch);
+    let mut pooled = vec![Estimate::default(); r.batch];
+    let mut est = Estimator::load(dir.path(), EstimatorOptions::default()).unwrap();
+    assert_eq!(est.manifest().entry, Entry::ForwardPooled);
+    est.estimate(&r.images, &frames, &mut pooled).unwrap();
+
+    let path = dir.path().join("manifest.json");
+    let text = std::fs::read_to_string(&path).unwrap();
+    let edited = text.replace("\"forward-pooled\"", "\"forward\"");
+    assert_ne!(text, edited, "the export names its entry");
+    std::fs::write(&path, edited).unwrap();
+    let mut est = Estimator::load(dir.path(), EstimatorOptions::default()).unwrap();
+    assert_eq!(est.manifest().entry, Entry::Forward);
+    let mut image = vec![Estimate::default(); r.batch];
+    est.estimate(&r.images, &frames, &mut image).unwrap();
+    for (a, b) in pooled.iter().zip(&image) {
+        for (p, q) in a.joints_camera_mm.iter().zip(&b.joints_camera_mm) {
+            assert!((p - q).norm() < 1e-6, "{p} vs {q}");
+        }
+    }
 }
 
 #[test]

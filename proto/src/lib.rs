@@ -61,8 +61,9 @@ pub use status::{Reason, Status};
 pub use time::monotonic_ns;
 
 /// The wire version this crate writes and accepts. Bump it with any change of layout or
-/// meaning of a wire type (the layout tests fail on layout changes).
-pub const WIRE_VERSION: u32 = 1;
+/// meaning of a wire type (the layout tests fail on layout changes). Version 2 added
+/// [`PoseResult::has_gt_error`] / [`PoseResult::gt_error_mm`].
+pub const WIRE_VERSION: u32 = 2;
 
 /// Number of hand joints (HANDS 2017 order, [`JOINT_NAMES`]).
 pub const NUM_JOINTS: usize = 21;

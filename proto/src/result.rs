@@ -25,7 +25,7 @@ pub struct StageTimings {
 
 /// The payload of a result sample: the service's one answer to one frame (SPEC §7).
 ///
-/// Size 696 bytes, alignment 8 (pinned by `tests/layout.rs`). Pose fields (`joints` …
+/// Size 704 bytes, alignment 8 (pinned by `tests/layout.rs`). Pose fields (`joints` …
 /// `com`) are meaningful only when [`PoseResult::has_pose`] is 1; they are zero otherwise.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -68,6 +68,12 @@ pub struct PoseResult {
     pub scale: f32,
     /// The hand centre used for pre-processing, camera mm.
     pub com: [f32; 3],
+    /// 1 when `gt_error_mm` holds the error against the frame's ground truth (the result has
+    /// a pose and the frame carried [`GroundTruth`](crate::GroundTruth)), else 0.
+    pub has_gt_error: u32,
+    /// Mean 3D distance of the 21 estimated joints to the frame's ground-truth joints
+    /// (both camera mm, SPEC §2 order), mm; 0 when `has_gt_error` is 0.
+    pub gt_error_mm: f32,
     /// Human-readable reason, UTF-8, NUL-padded ([`PoseResult::reason_text`]).
     pub reason_text: [u8; REASON_TEXT_LEN],
 }
@@ -93,6 +99,8 @@ impl Default for PoseResult {
             alpha_z: 0.0,
             scale: 0.0,
             com: [0.0; 3],
+            has_gt_error: 0,
+            gt_error_mm: 0.0,
             reason_text: [0; REASON_TEXT_LEN],
         }
     }
@@ -126,6 +134,7 @@ impl PoseResult {
         self.reason = reason;
         if status != Status::OK {
             self.has_pose = 0;
+            self.has_gt_error = 0;
         }
         self.set_reason_text(text);
     }
@@ -159,6 +168,28 @@ impl PoseResult {
     /// The joints when the result holds a pose.
     pub fn pose(&self) -> Option<&Joints> {
         (self.has_pose == 1 && self.status == Status::OK).then_some(&self.joints)
+    }
+
+    /// Sets [`PoseResult::gt_error_mm`] to the mean distance of [`PoseResult::joints`] to
+    /// `truth` (camera mm) and flags it.
+    pub fn set_gt_error(&mut self, truth: &Joints) {
+        let sum: f32 = self
+            .joints
+            .iter()
+            .zip(truth)
+            .map(|(a, b)| {
+                let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
+                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+            })
+            .sum();
+        self.gt_error_mm = sum / crate::NUM_JOINTS as f32;
+        self.has_gt_error = 1;
+    }
+
+    /// The mean joint error against the frame's ground truth, mm, when the service could
+    /// compute one.
+    pub fn gt_error(&self) -> Option<f32> {
+        (self.has_gt_error == 1).then_some(self.gt_error_mm)
     }
 
     /// Capture → `now_ns` (e.g. when a consumer received it), saturating at 0.

@@ -27,7 +27,7 @@ macro_rules! pin {
 
 #[test]
 fn wire_version_is_pinned() {
-    assert_eq!(WIRE_VERSION, 1);
+    assert_eq!(WIRE_VERSION, 2);
     assert_eq!(NUM_JOINTS, 21);
     assert_eq!(NUM_PARAMS, 61);
     assert_eq!(REASON_TEXT_LEN, 64);
@@ -96,7 +96,7 @@ fn stage_timings_layout() {
 
 #[test]
 fn pose_result_layout() {
-    pin!(PoseResult, size 696, align 8, [
+    pin!(PoseResult, size 704, align 8, [
         wire_version: u32 => 0,
         stream: u32 => 4,
         sequence: u64 => 8,
@@ -115,7 +115,9 @@ fn pose_result_layout() {
         alpha_z: f32 => 612,
         scale: f32 => 616,
         com: [f32; 3] => 620,
-        reason_text: [u8; 64] => 632,
+        has_gt_error: u32 => 632,
+        gt_error_mm: f32 => 636,
+        reason_text: [u8; 64] => 640,
     ]);
 }
 

@@ -27,8 +27,13 @@ fn a_good_frame_passes() {
 #[test]
 fn wire_version_is_checked_first() {
     let mut h = good_header(0, 0);
-    h.wire_version = 2;
-    assert_eq!(h.validate(0), Err(BadFrameReason::WireVersion { found: 2 }));
+    h.wire_version = WIRE_VERSION + 1;
+    assert_eq!(
+        h.validate(0),
+        Err(BadFrameReason::WireVersion {
+            found: WIRE_VERSION + 1
+        })
+    );
     assert_eq!(reason_of(&h, 0), Reason::WIRE_VERSION);
 }
 
@@ -317,4 +322,21 @@ fn stats_count_by_status_with_an_overflow_slot() {
     assert_eq!(s.out(Status::LATE), 1);
     assert_eq!(s.frames_out[STATS_STATUS_SLOTS - 1], 1);
     assert_eq!(s.frames_out_total(), 4);
+}
+
+#[test]
+fn gt_error_is_the_mean_joint_distance_and_goes_with_the_pose() {
+    let mut r = PoseResult {
+        has_pose: 1,
+        ..PoseResult::default()
+    };
+    assert_eq!(r.gt_error(), None, "no ground truth by default");
+    let mut truth = r.joints;
+    // Joint 0 is 21 mm away (a 3-4-… right triangle scaled), the others exact: mean 1 mm.
+    truth[0] = [r.joints[0][0] + 12.6, r.joints[0][1] + 16.8, r.joints[0][2]];
+    r.set_gt_error(&truth);
+    let e = r.gt_error().expect("set");
+    assert!((e - 1.0).abs() < 1e-5, "{e}");
+    r.set_status(Status::LATE, Reason::OVER_BUDGET, "late");
+    assert_eq!(r.gt_error(), None, "no pose, no error");
 }

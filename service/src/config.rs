@@ -5,9 +5,9 @@
 //! model-dir = "models/default"
 //! prefix = "kinehand"
 //! streams = [0, 1]
-//! workers = 1
-//! max-batch = 16
-//! batch-window-us = 500
+//! workers = 2
+//! max-batch = 12
+//! batch-window-us = 4000
 //! latency-budget-ms = 20
 //! device = "cpu"          # or "cuda"
 //! torch-threads = 1
@@ -17,7 +17,11 @@
 //! ```
 //!
 //! Every key is optional; [`Config::default`] holds the defaults above. Overrides from the
-//! command line ([`Overrides`]) win over the file.
+//! command line ([`Overrides`]) win over the file. The worker and batching defaults are the
+//! best of those measured with `kinehand bench` on the project's 2-core machine (800 FPS
+//! sustained; docs/PERFORMANCE.md): two workers of one libtorch thread keep both cores busy,
+//! and batches of up to 12 frames gathered for up to 4 ms spread the cascade's fixed cost per
+//! call (about 3–4 ms) while the latency stays near the budget.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
@@ -98,9 +102,9 @@ impl Default for Config {
             model_dir: PathBuf::from("models/default"),
             prefix: kinehand_proto::DEFAULT_PREFIX.to_owned(),
             streams: vec![0],
-            workers: 1,
-            max_batch: 16,
-            batch_window_us: 500,
+            workers: 2,
+            max_batch: 12,
+            batch_window_us: 4000,
             latency_budget_ms: 20.0,
             device: Device::Cpu,
             torch_threads: 1,
@@ -424,7 +428,7 @@ mod tests {
         assert_eq!(c.run_seconds, Some(3.0));
         // Unset: defaults.
         assert_eq!(c.prefix, "kinehand");
-        assert_eq!(c.workers, 1);
+        assert_eq!(c.workers, 2);
         // An integer budget is fine too.
         let c = Config::from_toml("latency-budget-ms = 20").unwrap();
         assert_eq!(c.latency_budget_ms, 20.0);

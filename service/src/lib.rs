@@ -433,6 +433,45 @@ impl Drop for ServiceHandle {
     }
 }
 
+/// The `kinehand-service` program as the binaries run it (`main.rs`, and the tests package's
+/// copy that Cargo needs for `CARGO_BIN_EXE_*`): logging to stderr (`KINEHAND_LOG`), the
+/// command line, [`run`], the summary on stdout, and the exit code — 0 after a clean stop,
+/// [`ServiceError::exit_code`] otherwise (2 for a bad configuration, with the message on one
+/// `kinehand-service: …` line).
+pub fn cli_main() -> std::process::ExitCode {
+    use clap::Parser;
+    use std::process::ExitCode;
+
+    // iceoryx2 warns on stderr that no config file exists; IOX2_LOG_LEVEL=info brings it back.
+    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
+    let filter = tracing_subscriber::EnvFilter::try_from_env("KINEHAND_LOG")
+        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
+    tracing_subscriber::fmt()
+        .with_env_filter(filter)
+        .with_writer(std::io::stderr)
+        .with_target(false)
+        .init();
+
+    let cli = Cli::parse();
+    let config = match cli.config() {
+        Ok(c) => c,
+        Err(e) => {
+            eprintln!("kinehand-service: {e}");
+            return ExitCode::from(ServiceError::Config(e).exit_code());
+        }
+    };
+    match run(config) {
+        Ok(summary) => {
+            print!("{summary}");
+            ExitCode::SUCCESS
+        }
+        Err(e) => {
+            eprintln!("kinehand-service: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
 /// The whole program: start, print `ready` on stdout, serve until SIGINT/SIGTERM (a second
 /// one exits at once) or `run-seconds`, then drain and return the summary.
 pub fn run(config: Config) -> Result<Summary, ServiceError> {

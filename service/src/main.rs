@@ -10,40 +10,9 @@
 //! Prints `ready` on stdout once it serves and a summary table at exit; logs go to stderr
 //! (`KINEHAND_LOG=debug` for more). Exit codes: 0 after a clean stop (SIGINT, SIGTERM,
 //! `--run-seconds`), 2 when the configuration, the model or the device is unusable, 1 when
-//! the transport fails while running.
+//! the transport fails while running. All of it is [`kinehand_service::cli_main`], which the
+//! multi-process tests build as their own binary.
 
-use std::process::ExitCode;
-
-use clap::Parser;
-use kinehand_service::{run, Cli};
-
-fn main() -> ExitCode {
-    // iceoryx2 warns on stderr that no config file exists; IOX2_LOG_LEVEL=info brings it back.
-    iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
-    let filter = tracing_subscriber::EnvFilter::try_from_env("KINEHAND_LOG")
-        .unwrap_or_else(|_| tracing_subscriber::EnvFilter::new("info"));
-    tracing_subscriber::fmt()
-        .with_env_filter(filter)
-        .with_writer(std::io::stderr)
-        .with_target(false)
-        .init();
-
-    let cli = Cli::parse();
-    let config = match cli.config() {
-        Ok(c) => c,
-        Err(e) => {
-            eprintln!("kinehand-service: {e}");
-            return ExitCode::from(2);
-        }
-    };
-    match run(config) {
-        Ok(summary) => {
-            print!("{summary}");
-            ExitCode::SUCCESS
-        }
-        Err(e) => {
-            eprintln!("kinehand-service: {e}");
-            ExitCode::from(e.exit_code())
-        }
-    }
+fn main() -> std::process::ExitCode {
+    kinehand_service::cli_main()
 }

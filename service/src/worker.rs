@@ -25,7 +25,7 @@ use kinehand_data::localize::{LocalizeConfig, LocalizeError, Localizer, PixelBox
 use kinehand_data::preprocess::{Crop, CubeConfig, CubeFrame, PreprocessError, Preprocessor};
 use kinehand_data::DepthFrame;
 use kinehand_estimator::{Estimate, Estimator, EstimatorError, INPUT_LEN};
-use kinehand_proto::{monotonic_ns, Hint, PoseResult, Reason, Status, NUM_JOINTS};
+use kinehand_proto::{monotonic_ns, GroundTruth, Hint, PoseResult, Reason, Status, NUM_JOINTS};
 use nalgebra::Vector3;
 use tracing::{error, warn};
 
@@ -69,6 +69,8 @@ struct Pending {
     stream_idx: usize,
     arrival: u64,
     result: PoseResult,
+    /// The frame's ground truth (validated by the receiver), for the result's error.
+    ground_truth: GroundTruth,
 }
 
 /// Everything one worker thread needs.
@@ -264,6 +266,9 @@ impl Worker {
             r.alpha_z = e.alpha_z_rad as f32;
             r.scale = e.scale as f32;
             r.has_pose = 1;
+            if let Some(truth) = p.ground_truth.get() {
+                r.set_gt_error(truth);
+            }
             r.set_status(Status::OK, Reason::NONE, "");
             self.set_track(
                 p.stream_idx,
@@ -338,6 +343,7 @@ impl Worker {
                     stream_idx: job.stream_idx,
                     arrival: job.arrival,
                     result: r,
+                    ground_truth: job.header.ground_truth,
                 });
             }
             Ok(Err((status, reason, text))) => {

@@ -129,18 +129,23 @@ class Cascade(nn.Module):
     ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
         """Run the enabled stages before stage `upto` (0 box, 1 rot, 2 scale, 3 param) and
         return (half, quarter, t, alpha, s); a stage not run gives 0, 0, 1."""
-        B = x.size(0)
-        t = torch.zeros(B, 3, dtype=x.dtype, device=x.device)
-        alpha = torch.zeros(B, dtype=x.dtype, device=x.device)
-        s = torch.ones(B, dtype=x.dtype, device=x.device)
         half, quarter = self.sources(x)
+        t, alpha, s = self.estimates(quarter, upto)
+        return half, quarter, t, alpha, s
+
+    def estimates(self, quarter: Tensor, upto: int = 3) -> tuple[Tensor, Tensor, Tensor]:
+        """t, α, s of the enabled stages before stage `upto`, from the input pooled by 4."""
+        B = quarter.size(0)
+        t = torch.zeros(B, 3, dtype=quarter.dtype, device=quarter.device)
+        alpha = torch.zeros(B, dtype=quarter.dtype, device=quarter.device)
+        s = torch.ones(B, dtype=quarter.dtype, device=quarter.device)
         if self.use_box and upto > 0:
             t = self.box_estimate(quarter)
         if self.use_rot and upto > 1:
             alpha = self.rot_estimate(self.window(quarter, t, alpha, s, self.aux_px))
         if self.use_scale and upto > 2:
             s = self.scale_estimate(self.window(quarter, t, alpha, s, self.aux_px))
-        return half, quarter, t, alpha, s
+        return t, alpha, s
 
     def params_of(self, raw: Tensor) -> Tensor:
         """The ParamNet's raw outputs -> Λ (B, 61) or joints (B, 63)."""
@@ -158,7 +163,15 @@ class Cascade(nn.Module):
     def forward(self, x: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
         if x.dim() == 3:
             x = x.unsqueeze(1)
-        half, _, t, alpha, s = self.normalization(x)
+        half, quarter = self.sources(x)
+        return self.forward_pooled(half, quarter)
+
+    @torch.jit.export
+    def forward_pooled(self, half: Tensor, fourth: Tensor) -> tuple[Tensor, Tensor, Tensor, Tensor]:
+        """`forward` from the input already pooled by 2 (B, 1, 88, 88) and by 4 (B, 1, 44, 44)
+        as `sources` pools it: the Rust estimator pools in its own loop (a fused pass over
+        each frame costs far less than the graph's whole-batch element-wise ops)."""
+        t, alpha, s = self.estimates(fourth)
         out = self.params_of(self.param(self.window(half, t, alpha, s, self.crop_px)))
         return out, t, alpha, s
 

@@ -1,6 +1,12 @@
 """TorchScript export of a trained cascade: `cascade.pt` (scripted and frozen: weights folded
 into the graph as constants) and `manifest.json` beside it — what the Rust estimator
-(estimator/) loads.
+(estimator/) loads. The module keeps two entries: `forward(x)` on the pre-processed images and
+`forward_pooled(half, quarter)` on the same images pooled by 2 and 4 (the manifest's
+`"entry": "forward-pooled"` tells the estimator to pool itself and call that one).
+
+Re-export a finished run (same weights, the current export code) with
+
+    python -m kinehand_training.export RUN_DIR [--out DIR]
 
 `torch.jit.optimize_for_inference` is not applied: its MKLDNN-converted graph saves, but
 torch 2.13 cannot load it back ("required keyword attribute 'value' is undefined").
@@ -14,19 +20,26 @@ import torch
 
 from .cascade import Cascade
 
+ENTRY = "forward-pooled"
+
 
 def script_cascade(model: Cascade) -> torch.jit.ScriptModule:
-    """Scripted and frozen for inference."""
+    """Scripted and frozen for inference (both entries kept)."""
     model = model.eval()
-    return torch.jit.freeze(torch.jit.script(model))
+    return torch.jit.freeze(torch.jit.script(model), preserved_attrs=["forward_pooled"])
 
 
 def max_difference(model: Cascade, scripted: torch.jit.ScriptModule, x: torch.Tensor) -> float:
-    """The largest absolute difference between the eager and the exported outputs on `x`."""
+    """The largest absolute difference between the eager and the exported outputs on `x`,
+    through either entry."""
     with torch.no_grad():
         a = model.eval()(x)
         b = scripted(x)
-    return max(float((u - v).abs().max()) for u, v in zip(a, b, strict=True))
+        xs = x if x.dim() == 4 else x.unsqueeze(1)
+        c = scripted.forward_pooled(*model.sources(xs))
+    return max(
+        float((u - v).abs().max()) for other in (b, c) for u, v in zip(a, other, strict=True)
+    )
 
 
 def export_cascade(model: Cascade, manifest: dict, out: Path, sample: torch.Tensor) -> float:
@@ -39,6 +52,7 @@ def export_cascade(model: Cascade, manifest: dict, out: Path, sample: torch.Tens
     scripted.save(str(tmp))
     os.replace(tmp, out / "cascade.pt")
     manifest = dict(manifest)
+    manifest["entry"] = ENTRY
     manifest["export"] = {
         "torch": torch.__version__,
         "file": "cascade.pt",
@@ -48,3 +62,35 @@ def export_cascade(model: Cascade, manifest: dict, out: Path, sample: torch.Tens
     }
     (out / "manifest.json").write_text(json.dumps(manifest, indent=2) + "\n")
     return diff
+
+
+def main(argv: list[str] | None = None) -> None:
+    import argparse
+
+    from . import shards
+    from .train import variant_name
+
+    p = argparse.ArgumentParser(description="re-export a finished training run")
+    p.add_argument("run", help="run folder with checkpoint.pt and manifest.json")
+    p.add_argument("--out", help="export folder (default: the run folder)")
+    args = p.parse_args(argv)
+    run = Path(args.run)
+    ck = torch.load(run / "checkpoint.pt", weights_only=False)
+    manifest = json.loads((run / "manifest.json").read_text())
+    a = ck["args"]
+    if variant_name(a["kind"], a["net"], tuple(a["stages"])) != manifest["name"]:
+        raise ValueError(f"{run}: checkpoint and manifest describe different variants")
+    model = Cascade(
+        a["kind"], a["net"], tuple(a["stages"]), torch.tensor(manifest["mean_shape"]), a["crop_px"]
+    )
+    model.load_state_dict(ck["model"])
+    sample = shards.load(a["data"], limit=8).images.float()
+    out = Path(args.out) if args.out else run
+    out.mkdir(parents=True, exist_ok=True)
+    manifest.pop("export", None)
+    diff = export_cascade(model, manifest, out, sample)
+    print(f"re-exported {manifest['name']} to {out} (eager vs exported {diff:.2e})")
+
+
+if __name__ == "__main__":
+    main()

@@ -109,6 +109,16 @@ def augment(
 # the warps
 
 
+def affine_grid(theta: Tensor, size: int) -> Tensor:
+    """`F.affine_grid(theta, [B, 1, size, size], align_corners=False)` (to float rounding) as
+    one broadcast sum of a per-column and a per-row term: on CPU about three times faster
+    than affine_grid's batched matrix product over every grid point."""
+    xs = (torch.arange(size, dtype=theta.dtype, device=theta.device) * 2 + 1) / size - 1
+    col = xs[None, :, None] * theta[:, None, :, 0]  # (B, W, 2)
+    row = xs[None, :, None] * theta[:, None, :, 1] + theta[:, None, :, 2]  # (B, H, 2)
+    return row[:, :, None, :] + col[:, None, :, :]
+
+
 def warp(
     images: Tensor, theta: Tensor, size: int, gain: Tensor, offset: Tensor, out_gain: bool
 ) -> Tensor:
@@ -119,7 +129,7 @@ def warp(
     the source) stays +1; depths are clipped to [-1, 1]. The input must be (B, 1, n, n).
     """
     B = images.size(0)
-    grid = F.affine_grid(theta, [B, 1, size, size], align_corners=False)
+    grid = affine_grid(theta, size)
     # Normalized convolution: interpolate the measured depths and the measured-pixel mask
     # separately and divide, so a silhouette pixel never mixes hand depth with the +1 of the
     # background (plain bilinear sampling would put "flying pixels" between hand and +1).

@@ -52,16 +52,19 @@ class BasicCNN(nn.Module):
             raise ValueError(f"input size {size} must be at least 8")
         c1, c2, c3 = channels
         side = size // 2 // 2 // 2  # three 2×2 poolings, rounding down
+        # Pooling before the ReLU: the same function (max and ReLU commute), ReLU on a
+        # quarter of the values. The layer indices (0, 3, 6) are those of conv-ReLU-pool, so
+        # checkpoints of either order load.
         self.features = nn.Sequential(
             nn.Conv2d(1, c1, 5, padding=2),
-            nn.ReLU(),
             MaxPool2(),
+            nn.ReLU(),
             nn.Conv2d(c1, c2, 3, padding=1),
-            nn.ReLU(),
             MaxPool2(),
+            nn.ReLU(),
             nn.Conv2d(c2, c3, 3, padding=1),
-            nn.ReLU(),
             MaxPool2(),
+            nn.ReLU(),
             nn.Flatten(),
         )
         self.head = nn.Sequential(

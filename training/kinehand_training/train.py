@@ -150,6 +150,8 @@ class Trainer:
                     f"{p} was written with --{key} {ck['args'][key]}, not {vars(self.args)[key]}:"
                     " use another --out"
                 )
+        if ck["args"].get("constr_weight", CONSTR_WEIGHT) != self.args.constr_weight:
+            raise ValueError(f"{p} was written with another --constr-weight: use another --out")
         self.model.load_state_dict(ck["model"])
         self.state = ck["state"]
         self._pending_optimizer = ck["optimizer"]
@@ -195,7 +197,9 @@ class Trainer:
         l_joint = 0.5 * ((est_j - target) ** 2).sum((1, 2)).mean()
         if self.args.kind == "direct":
             return l_joint
-        return l_joint + CONSTR_WEIGHT * l_constr(out[:, 36:61], self.low, self.up) / x.size(0)
+        return l_joint + self.args.constr_weight * l_constr(
+            out[:, 36:61], self.low, self.up
+        ) / x.size(0)
 
     def learning_rate(self, step: int, steps: int) -> float:
         """Constant `--lr`, or with `--lr-decay cosine` from `--lr` down to `--lr` / 100
@@ -307,7 +311,7 @@ class Trainer:
             "final_loss": self.state["final_loss"],
             "augmentation": "SPEC §4: scale N(1,0.075) in [0.75,1.25], rotation U(-180°,180°), "
             "translation N(0,4 mm) in ±15 mm per axis",
-            "constr_weight_mm2_per_rad2": CONSTR_WEIGHT if args.kind != "direct" else 0.0,
+            "constr_weight_mm2_per_rad2": args.constr_weight if args.kind != "direct" else 0.0,
             "threads": args.threads,
         }
         if self.shared_from:
@@ -346,6 +350,12 @@ def main(argv: list[str] | None = None) -> None:
     )
     p.add_argument("--from", dest="from_run", help="take Box/Rot/ScaleNet from this run folder")
     p.add_argument("--batch", type=int, default=32)
+    p.add_argument(
+        "--constr-weight",
+        type=float,
+        default=CONSTR_WEIGHT,
+        help="weight of L_constr in mm²/rad² (ParamNet of the hand-model kinds)",
+    )
     p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (SPEC: 1e-4)")
     p.add_argument("--lr-decay", default="none", choices=("none", "cosine"))
     p.add_argument("--seed", type=int, default=0)

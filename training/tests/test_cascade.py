@@ -49,6 +49,29 @@ def compare(a: torch.Tensor, b: torch.Tensor) -> tuple[float, float]:
     return iou, float((a - b)[both].abs().mean())
 
 
+def test_the_broadcast_grid_is_affine_grid():
+    theta = torch.randn(6, 2, 3, generator=torch.Generator().manual_seed(3))
+    for size in (32, 44, 64):
+        ref = torch.nn.functional.affine_grid(theta, [6, 1, size, size], align_corners=False)
+        assert g.affine_grid(theta, size).shape == ref.shape
+        assert float((g.affine_grid(theta, size) - ref).abs().max()) < 1e-5
+
+
+def test_pooling_before_relu_is_the_same_network():
+    from kinehand_training.nets import BasicCNN, MaxPool2
+
+    torch.manual_seed(0)
+    net = BasicCNN(32, 3).eval()
+    f = net.features
+    conv_relu_pool = torch.nn.Sequential(
+        f[0], torch.nn.ReLU(), MaxPool2(), f[3], torch.nn.ReLU(), MaxPool2(),
+        f[6], torch.nn.ReLU(), MaxPool2(), torch.nn.Flatten(),
+    )  # fmt: skip
+    x = torch.randn(4, 1, 32, 32)
+    with torch.no_grad():
+        assert torch.equal(f(x), conv_relu_pool(x))
+
+
 def test_augmentation_moves_the_image_with_the_joints():
     j = hands(4)
     img = render_spheres(j, g.INPUT_PX, g.HALF_MM, RADIUS_MM).float().unsqueeze(1)

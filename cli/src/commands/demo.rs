@@ -1,162 +1,249 @@
-//! `kinehand demo`: the hand-model demo. Random hands go through FKINE and back through IK,
-//! once with the true shape known and once with the shape fitted per frame from the 21
-//! joints; it prints residuals, recovery errors and timings.
+//! `kinehand demo`: the live service demo (the main job). Starts `kinehand-service` on the
+//! default model under a prefix of its own, a synthetic camera (this process, a thread) and a
+//! watcher (this process, the main thread); after `--seconds` it stops the camera, waits for
+//! the last answers, stops the service with SIGTERM, prints the summary (frames, rate,
+//! latency percentiles, statuses, the error against ground truth) and writes PNG snapshots:
+//! the depth frame in grey, the service's estimated skeleton, the ground truth as crosses.
 
-use anyhow::Result;
+use super::camera::{
+    check_rate, check_seconds, stop_on_signals, FrameLoop, FrameSender, Limits, Pace, SynthLoopArgs,
+};
+use super::service::{resolve_model, ServiceArgs, ServiceProcess};
+use super::watch::Watcher;
+use anyhow::{ensure, Context, Result};
 use clap::Args;
-use kinehand_hand::ik::Workspace;
-use kinehand_hand::prelude::*;
-use kinehand_hand::sample::random_params;
-use nalgebra::Vector3;
-use rand::SeedableRng;
-use std::hint::black_box;
-use std::time::Instant;
+use kinehand_client::prelude::*;
+use kinehand_data::picture::depth_picture;
+use kinehand_hand::joint_map::DatasetFormat;
+use nalgebra::{Vector2, Vector3};
+use std::path::PathBuf;
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
 
 #[derive(Args)]
 pub struct DemoArgs {
-    /// Number of random hands.
-    #[arg(long, default_value_t = 1000)]
-    hands: usize,
-    #[arg(long, default_value_t = 1)]
-    seed: u64,
+    /// How long the camera sends, seconds.
+    #[arg(long, default_value_t = 10.0)]
+    pub seconds: f64,
+    /// Camera frames per second; 0 = as fast as the service answers.
+    #[arg(long, default_value_t = 200.0)]
+    pub rate: f64,
+    /// With --rate 0: frames sent but not yet answered, at most (kept below the service's
+    /// 16-frame subscriber buffer, which overwrites its oldest frame when full).
+    #[arg(long, default_value_t = 8)]
+    pub in_flight: u64,
+    /// The exported model (relative paths also resolve against the workspace root).
+    #[arg(long, default_value = "models/default")]
+    pub model: PathBuf,
+    /// Where the PNG snapshots go.
+    #[arg(long, default_value = "target/demo")]
+    pub out: PathBuf,
+    /// Snapshots to write, spread over the run.
+    #[arg(long, default_value_t = 4)]
+    pub snapshots: usize,
+    #[command(flatten)]
+    pub synth: SynthLoopArgs,
+    #[command(flatten)]
+    pub service: ServiceArgs,
 }
 
+/// After the camera stops, answers still on their way are waited for this long at most.
+const GRACE: Duration = Duration::from_secs(2);
+/// New iceoryx2 ports connect in the background; the camera starts after this pause so its
+/// first frames do not race the connection.
+pub const CONNECT_PAUSE: Duration = Duration::from_millis(200);
+
 pub fn run(args: DemoArgs) -> Result<()> {
-    anyhow::ensure!(args.hands > 0, "--hands must be at least 1");
-    let model = HandModel::default();
-    let limits = JointLimits::default();
-    let map = DatasetFormat::Hands17.joint_map();
-    let fitter = Fitter::new(&model, &map, IkConfig::default());
-    let mut rng = rand::rngs::StdRng::seed_from_u64(args.seed);
-    let truth: Vec<HandParams> = (0..args.hands)
-        .map(|_| random_params(&mut rng, &limits, 0.02))
-        .collect();
+    check_seconds("--seconds", args.seconds)?;
+    check_rate(args.rate)?;
+    ensure!(args.in_flight >= 1, "--in-flight must be at least 1");
+    ensure!(
+        args.snapshots <= 100,
+        "--snapshots must be at most 100 (got {})",
+        args.snapshots
+    );
+    let model = resolve_model(&args.model)?;
+    let stop = stop_on_signals()?;
+    std::fs::create_dir_all(&args.out)
+        .with_context(|| format!("cannot create {}", args.out.display()))?;
+    let prefix = unique_prefix("demo");
+    println!(
+        "kinehand demo: model {}, iceoryx2 prefix {prefix}",
+        model.display()
+    );
 
-    // FKINE: single hands and one batch.
-    let reps = (200_000 / args.hands).max(1);
-    let mut out = [Vector3::zeros(); 21];
-    let t0 = Instant::now();
-    for _ in 0..reps {
-        for p in &truth {
-            model.fkine_into(black_box(&p.0), &mut out);
-            black_box(&out);
+    // The loop renders while the service loads its model. The service is started from this
+    // (the main) thread: it gets SIGTERM when this thread ends.
+    let (frames, service) = std::thread::scope(|s| {
+        let render = s.spawn(|| FrameLoop::synth(&args.synth));
+        let service = ServiceProcess::start(&model, &prefix, &args.service);
+        (render.join().expect("the render thread"), service)
+    });
+    let service = service?;
+    let frames = frames?;
+    println!("camera: {}", frames.description);
+    println!(
+        "service: {} (pid {}): {}",
+        service.program,
+        service.pid(),
+        service
+            .serving_line()
+            .unwrap_or_else(|| "its settings line was not logged".into())
+    );
+
+    let consumer = Consumer::new(&prefix, 0)?;
+    let mut sender = FrameSender::new(&frames, &prefix, 0)?;
+    std::thread::sleep(CONNECT_PAUSE);
+    let answered = Arc::new(AtomicU64::new(0));
+    let pace = if args.rate > 0.0 {
+        Pace::Fixed { fps: args.rate }
+    } else {
+        Pace::in_flight(
+            args.in_flight,
+            Arc::clone(&answered),
+            sender.next_sequence(),
+        )
+    };
+    println!(
+        "camera sends for {} s at {}; latency below is capture → received by the watcher (ok results)",
+        args.seconds,
+        pace.describe()
+    );
+    let limits = Limits {
+        seconds: Some(args.seconds),
+        frames: None,
+        stop: Arc::clone(&stop),
+    };
+    let camera_done = AtomicBool::new(false);
+    let mut watcher = Watcher::new();
+    let started = Instant::now();
+    let mut snapshots: Vec<PoseResult> = Vec::with_capacity(args.snapshots);
+    let mut on_result = |r: &PoseResult| {
+        answered.fetch_add(1, Ordering::AcqRel);
+        // Snapshot k: the first result with a pose and its error after (k + ½)/n of the run.
+        let k = snapshots.len();
+        if k < args.snapshots && r.gt_error().is_some() {
+            let due = args.seconds * (k as f64 + 0.5) / args.snapshots as f64;
+            if started.elapsed().as_secs_f64() >= due {
+                snapshots.push(*r);
+            }
         }
+    };
+    let report = std::thread::scope(|s| -> Result<_> {
+        let camera = s.spawn(|| {
+            let r = sender.run(&pace, &limits);
+            camera_done.store(true, Ordering::Release);
+            r
+        });
+        while !camera_done.load(Ordering::Acquire) {
+            watcher.step(&consumer, None, None, &stop, &mut on_result)?;
+        }
+        camera.join().expect("the camera thread")
+    })?;
+    // The answers still on their way.
+    let drain = Instant::now();
+    while watcher.total.received() < report.sent && drain.elapsed() < GRACE {
+        watcher.step(&consumer, None, None, &stop, &mut on_result)?;
     }
-    let fk_ns = t0.elapsed().as_nanos() as f64 / (reps * args.hands) as f64;
-    let flat: Vec<f64> = truth.iter().flat_map(|p| p.0).collect();
-    let mut joints_flat = vec![0.0; args.hands * 63];
-    let t0 = Instant::now();
-    for _ in 0..reps {
-        model.fkine_batch(black_box(&flat), &mut joints_flat)?;
+    let seconds = started.elapsed().as_secs_f64();
+    let unanswered = report.sent.saturating_sub(watcher.total.received());
+
+    println!();
+    println!(
+        "kinehand demo summary: camera {}, {unanswered} of them unanswered {:.0} s after the last",
+        report.describe(),
+        GRACE.as_secs_f64()
+    );
+    print!("{}", watcher.total.table(seconds));
+    let exit = service.finish("  the service's own summary:", "    ", "demo")?;
+    println!(
+        "  service exit: {}{}",
+        exit.status,
+        if exit.killed {
+            " (killed: it did not stop on SIGTERM in time)"
+        } else {
+            ""
+        }
+    );
+
+    // Snapshots: the frame as sent, the estimate and the ground truth.
+    for (n, r) in snapshots.iter().enumerate() {
+        let Some(i) = frames.position_of_tag(r.user_tag) else {
+            continue;
+        };
+        let Some(truth) = frames.truth(i) else {
+            continue;
+        };
+        let path = args.out.join(format!("snapshot-{}.png", n + 1));
+        snapshot(&frames, i, truth, &r.joints)
+            .save(&path)
+            .with_context(|| format!("cannot write {}", path.display()))?;
+        println!(
+            "wrote {}: frame {} (loop frame {i}), estimate as the skeleton, ground truth as white crosses, mean joint error {:.1} mm",
+            path.display(),
+            r.sequence,
+            r.gt_error_mm
+        );
     }
-    let fk_batch_ns = t0.elapsed().as_nanos() as f64 / (reps * args.hands) as f64;
-
-    let targets: Vec<Vec<Vector3<f64>>> = truth
-        .iter()
-        .map(|p| {
-            let mut t = Vec::new();
-            map.targets_into(&model.fkine(p), &mut t);
-            t
-        })
-        .collect();
-
-    // IK with the true shape: pose only.
-    let mut ws = Workspace::default();
-    let t0 = Instant::now();
-    let fits: Vec<HandParams> = truth
-        .iter()
-        .zip(&targets)
-        .map(|(p, t)| fitter.fit_pose(&p.shape(), t, None, &mut ws))
-        .collect::<kinehand_hand::error::Result<_>>()?;
-    let ik_ms = t0.elapsed().as_secs_f64() * 1e3 / args.hands as f64;
-    let (res_known, worst_known) = residual_stats(&model, &fits, &targets);
-    let angle_err_deg = fits
-        .iter()
-        .zip(&truth)
-        .map(|(f, t)| {
-            f.angles()
-                .iter()
-                .zip(t.angles())
-                .map(|(a, b)| (a - b).abs())
-                .sum::<f64>()
-                / 25.0
-        })
-        .sum::<f64>()
-        .to_degrees()
-        / args.hands as f64;
-
-    // IK with the shape unknown: a shape per frame from the 21 joints.
-    let flat_targets: Vec<Vector3<f64>> = targets.iter().flatten().copied().collect();
-    let t0 = Instant::now();
-    let per_frame = fitter.fit_frames(&flat_targets, &ShapeMode::PerFrame)?;
-    let ik_shape_ms = t0.elapsed().as_secs_f64() * 1e3 / args.hands as f64;
-    let res_shape =
-        per_frame.residuals_mm.iter().sum::<f64>() / per_frame.residuals_mm.len() as f64;
-    let worst_shape = per_frame.residuals_mm.iter().cloned().fold(0.0, f64::max);
-    let bone_err = per_frame
-        .params
-        .iter()
-        .zip(&truth)
-        .map(|(f, t)| {
-            f.shape()
-                .bones()
-                .iter()
-                .zip(t.shape().bones())
-                .map(|(a, b)| (a - b).abs())
-                .sum::<f64>()
-                / 15.0
-        })
-        .sum::<f64>()
-        / args.hands as f64;
-
-    println!(
-        "kinehand hand-model demo: {} random hands (seed {}), angles inside the limits",
-        args.hands, args.seed
-    );
-    println!("{:<34} {:>14} {:>14} {:>14}", "", "mean", "worst", "time");
-    println!(
-        "{:<34} {:>14} {:>14} {:>11.0} ns",
-        "FKINE, one hand per call", "", "", fk_ns
-    );
-    println!(
-        "{:<34} {:>14} {:>14} {:>11.0} ns",
-        "FKINE, batched, per hand", "", "", fk_batch_ns
-    );
-    println!(
-        "{:<34} {:>11.4} mm {:>11.4} mm {:>11.3} ms",
-        "IK, shape known: joint residual", res_known, worst_known, ik_ms
-    );
-    println!(
-        "{:<34} {:>10.4} deg {:>14} {:>14}",
-        "IK, shape known: angle error", angle_err_deg, "", ""
-    );
-    println!(
-        "{:<34} {:>11.4} mm {:>11.4} mm {:>11.3} ms",
-        "IK, shape per frame: residual", res_shape, worst_shape, ik_shape_ms
-    );
-    println!(
-        "{:<34} {:>11.4} mm {:>14} {:>14}",
-        "IK, shape per frame: bone error", bone_err, "", ""
-    );
-    println!(
-        "demo: {} hands, IK residual {:.4} mm (shape known), {:.4} mm (shape per frame), FKINE {:.0} ns/hand",
-        args.hands, res_known, res_shape, fk_ns
-    );
+    if snapshots.len() < args.snapshots {
+        println!(
+            "{} of {} snapshots written: too few ok results with ground truth",
+            snapshots.len(),
+            args.snapshots
+        );
+    }
     Ok(())
 }
 
-fn residual_stats(
-    model: &HandModel,
-    fits: &[HandParams],
-    targets: &[Vec<Vector3<f64>>],
-) -> (f64, f64) {
-    let mut sum = 0.0;
-    let mut worst: f64 = 0.0;
-    for (f, t) in fits.iter().zip(targets) {
-        let j = model.fkine(f);
-        let r = j.iter().zip(t).map(|(a, b)| (a - b).norm()).sum::<f64>() / 21.0;
-        sum += r;
-        worst = worst.max(r);
+/// Screen size of a snapshot's longer side, pixels (the hand's region, enlarged).
+const SNAPSHOT_PX: u32 = 480;
+
+/// Loop frame `i` around the hand: depth in grey (contrast from the hand's depth range), the
+/// estimate as a skeleton and the ground truth as crosses (`view`'s drawing), enlarged.
+fn snapshot(
+    frames: &FrameLoop,
+    i: usize,
+    truth: &kinehand_proto::Joints,
+    estimate: &kinehand_proto::Joints,
+) -> image::RgbImage {
+    let k = frames.intrinsics;
+    let v3 = |p: &[f32; 3]| Vector3::new(f64::from(p[0]), f64::from(p[1]), f64::from(p[2]));
+    let truth: Vec<Vector3<f64>> = truth.iter().map(v3).collect();
+    let estimate = estimate.map(|j| v3(&j));
+    // The region: the ground truth's image box with a margin, square where it fits.
+    let uv: Vec<Vector3<f64>> = truth.iter().map(|p| k.xyz_to_uvd(p)).collect();
+    let (mut u0, mut u1, mut v0, mut v1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+    for p in &uv {
+        (u0, u1, v0, v1) = (u0.min(p.x), u1.max(p.x), v0.min(p.y), v1.max(p.y));
     }
-    (sum / fits.len() as f64, worst)
+    let side = (u1 - u0).max(v1 - v0) + 80.0;
+    let (cu, cv) = ((u0 + u1) / 2.0, (v0 + v1) / 2.0);
+    let (w, h) = (f64::from(k.width), f64::from(k.height));
+    let x0 = (cu - side / 2.0).clamp(0.0, w - 1.0) as u32;
+    let y0 = (cv - side / 2.0).clamp(0.0, h - 1.0) as u32;
+    let cw = (side as u32).clamp(1, k.width - x0);
+    let ch = (side as u32).clamp(1, k.height - y0);
+    let (z0, z1) = uv
+        .iter()
+        .fold((f64::MAX, f64::MIN), |(a, b), p| (a.min(p.z), b.max(p.z)));
+    let full = depth_picture(&frames.depth_frame(i), Some((z0 - 60.0, z1 + 60.0)));
+    let s = f64::from(SNAPSHOT_PX) / f64::from(cw.max(ch));
+    let mut img = image::imageops::resize(
+        &image::imageops::crop_imm(&full, x0, y0, cw, ch).to_image(),
+        (f64::from(cw) * s).round() as u32,
+        (f64::from(ch) * s).round() as u32,
+        image::imageops::FilterType::Nearest,
+    );
+    super::view::draw(
+        &mut img,
+        DatasetFormat::Hands17,
+        &truth,
+        Some(&estimate),
+        |p| {
+            let q = k.xyz_to_uvd(p);
+            Vector2::new((q.x - f64::from(x0)) * s, (q.y - f64::from(y0)) * s)
+        },
+    );
+    img
 }

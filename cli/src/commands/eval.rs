@@ -22,7 +22,7 @@ use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use kinehand_data::preprocess::{CubeConfig, CubeFrame};
 use kinehand_data::shards::{read_shard, shard_indices, ShardSample, IMAGE_SIZE};
-use kinehand_estimator::{Estimate, Estimator, EstimatorOptions, Kind, Stage};
+use kinehand_estimator::{Estimate, Estimator, EstimatorOptions, Kind, Net, Stage};
 use kinehand_hand::ik::{Fitter, IkConfig, ShapeMode};
 use kinehand_hand::joint_map::DatasetFormat;
 use kinehand_hand::joints::Joint;
@@ -91,7 +91,10 @@ struct ModelReport {
     dir: PathBuf,
     name: String,
     title: String,
+    /// The ParamNet's training steps (from the manifest), when recorded.
+    param_steps: Option<u64>,
     kind: Kind,
+    net: Net,
     stages: Vec<Stage>,
     training_subjects: Vec<i32>,
     frames: usize,
@@ -136,6 +139,7 @@ pub fn run(args: EvalArgs) -> Result<()> {
     for dir in &args.models {
         reports.push(evaluate(dir, &frames, args.batch)?);
     }
+    disambiguate_titles(&mut reports);
     let md = render_tables(&reports, &args.data);
     print!("{md}");
     std::fs::write(out.join("report.md"), &md)?;
@@ -220,6 +224,27 @@ fn load_frames(dirs: &[PathBuf], limit: Option<usize>) -> Result<Vec<Frame>> {
     Ok(frames)
 }
 
+/// Two models of one variant (e.g. trained for different budgets) get their ParamNet budget,
+/// and where that is the same too, their folder, in the tables' model column.
+fn disambiguate_titles(reports: &mut [ModelReport]) {
+    let with_steps = |r: &ModelReport| match r.param_steps {
+        Some(steps) => format!("{}, ParamNet {steps} steps", r.title),
+        None => r.title.clone(),
+    };
+    let titles: Vec<String> = reports.iter().map(|r| r.title.clone()).collect();
+    let longer: Vec<String> = reports.iter().map(with_steps).collect();
+    let repeated = |all: &[String], t: &String| all.iter().filter(|x| *x == t).count() > 1;
+    for (i, r) in reports.iter_mut().enumerate() {
+        if repeated(&titles, &titles[i]) {
+            r.title = if repeated(&longer, &longer[i]) {
+                format!("{} ({})", longer[i], r.dir.display())
+            } else {
+                longer[i].clone()
+            };
+        }
+    }
+}
+
 fn evaluate(dir: &Path, frames: &[Frame], batch: usize) -> Result<ModelReport> {
     let mut est = Estimator::load(dir, EstimatorOptions::default())
         .with_context(|| format!("cannot load the model in {}", dir.display()))?;
@@ -255,7 +280,9 @@ fn evaluate(dir: &Path, frames: &[Frame], batch: usize) -> Result<ModelReport> {
         dir: dir.to_path_buf(),
         name: manifest.name.clone(),
         title: variant.title(),
+        param_steps: manifest.training["steps"]["param"].as_u64(),
         kind: variant.kind,
+        net: variant.net,
         stages: variant.stages.clone(),
         training_subjects: manifest.training_subjects(),
         frames: frames.len(),
@@ -401,7 +428,7 @@ fn render_tables(reports: &[ModelReport], data: &[PathBuf]) -> String {
     s.pop();
     let plain: Vec<&ModelReport> = reports
         .iter()
-        .filter(|r| r.stages.is_empty() && r.title.ends_with("CNN"))
+        .filter(|r| r.stages.is_empty() && r.net == Net::Cnn)
         .collect();
     for r in &plain {
         row(&mut s, r);

@@ -1,11 +1,16 @@
+pub mod bench;
+pub mod camera;
 pub mod data;
 pub mod demo;
 pub mod eval;
 pub mod fit;
 pub mod golden;
+pub mod hand_demo;
 pub mod prepare;
 pub mod score;
+pub mod service;
 pub mod view;
+pub mod watch;
 
 use clap::ValueEnum;
 use kinehand_hand::joint_map::DatasetFormat;

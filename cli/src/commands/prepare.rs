@@ -38,7 +38,7 @@ use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::ops::Range;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Args)]
@@ -160,7 +160,7 @@ struct PrepareManifest {
 }
 
 /// Parses `START..END` (half-open, within `len` frames).
-fn parse_range(text: &str, len: usize) -> Result<Range<usize>> {
+pub(crate) fn parse_range(text: &str, len: usize) -> Result<Range<usize>> {
     let (a, b) = text
         .trim()
         .split_once("..")
@@ -181,7 +181,7 @@ fn parse_range(text: &str, len: usize) -> Result<Range<usize>> {
 
 /// For datasets whose labels are the 21 joints (one label per model joint): the label index
 /// of each model joint, in HANDS 2017 order.
-fn label_of_each_joint(map: &JointMap) -> Option<[usize; 21]> {
+pub(crate) fn label_of_each_joint(map: &JointMap) -> Option<[usize; 21]> {
     let mut out = [usize::MAX; 21];
     for e in &map.entries {
         if let ([(joint, w)], [(label, v)]) = (e.model.as_slice(), e.dataset.as_slice()) {
@@ -193,20 +193,29 @@ fn label_of_each_joint(map: &JointMap) -> Option<[usize; 21]> {
     out.iter().all(|&i| i != usize::MAX).then_some(out)
 }
 
-pub fn run(args: PrepareArgs) -> Result<()> {
-    let start = Instant::now();
-    let format: DatasetFormat = args.format.into();
-    let reader = match &args.labels {
-        Some(l) => open_dataset_with_labels(format, &args.root, l),
-        None => open_dataset(format, &args.root),
+/// A dataset folder's reader, with its default or the given label file.
+pub(crate) fn open_reader(
+    format: DatasetFormat,
+    root: &Path,
+    labels: Option<&Path>,
+) -> Result<Box<dyn DatasetReader>> {
+    match labels {
+        Some(l) => open_dataset_with_labels(format, root, l),
+        None => open_dataset(format, root),
     }
     .with_context(|| {
         format!(
             "cannot open the {} dataset at {}",
             format.name(),
-            args.root.display()
+            root.display()
         )
-    })?;
+    })
+}
+
+pub fn run(args: PrepareArgs) -> Result<()> {
+    let start = Instant::now();
+    let format: DatasetFormat = args.format.into();
+    let reader = open_reader(format, &args.root, args.labels.as_deref())?;
     let len = reader.len();
     let frames = match &args.frames {
         Some(t) => parse_range(t, len)?,

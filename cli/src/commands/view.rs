@@ -119,14 +119,26 @@ pub fn run(args: ViewArgs) -> Result<()> {
             let g = crop.geometry.cube_to_grid(&crop.geometry.camera_to_cube(p));
             Vector2::new(g.x * s, g.y * s)
         };
-        draw(&mut img, format, &sample.points, estimate.as_ref(), to_px);
+        draw(
+            &mut img,
+            format,
+            &sample.points,
+            estimate.as_ref().map(|e| &e.joints_camera_mm),
+            to_px,
+        );
         img
     } else {
         let mut img = depth_picture(frame, None);
-        draw(&mut img, format, &sample.points, estimate.as_ref(), |p| {
-            let q = k.xyz_to_uvd(p);
-            Vector2::new(q.x, q.y)
-        });
+        draw(
+            &mut img,
+            format,
+            &sample.points,
+            estimate.as_ref().map(|e| &e.joints_camera_mm),
+            |p| {
+                let q = k.xyz_to_uvd(p);
+                Vector2::new(q.x, q.y)
+            },
+        );
         img
     };
     img.save(&args.out)
@@ -208,7 +220,7 @@ fn view_shard(args: &ViewArgs, dir: &std::path::Path) -> Result<()> {
         &mut img,
         DatasetFormat::Hands17,
         &joints,
-        estimate.as_ref(),
+        estimate.as_ref().map(|e| &e.joints_camera_mm),
         to_px,
     );
     img.save(&args.out)
@@ -225,18 +237,18 @@ fn view_shard(args: &ViewArgs, dir: &std::path::Path) -> Result<()> {
     Ok(())
 }
 
-/// The estimate as a skeleton with the labels as crosses; without one, the labels as
-/// [`overlay`] draws them.
-fn draw(
+/// The estimated joints (camera mm) as a skeleton with the labels as white crosses; without
+/// an estimate, the labels as [`overlay`] draws them. `demo` draws its snapshots with it.
+pub(crate) fn draw(
     img: &mut image::RgbImage,
     format: DatasetFormat,
     points: &[Vector3<f64>],
-    estimate: Option<&Estimate>,
+    estimate: Option<&Joints>,
     to_px: impl Fn(&Vector3<f64>) -> Vector2<f64>,
 ) {
     match estimate {
-        Some(e) => {
-            draw_skeleton(img, &e.joints_camera_mm.map(|j| to_px(&j)));
+        Some(joints) => {
+            draw_skeleton(img, &joints.map(|j| to_px(&j)));
             let px: Vec<Vector2<f64>> = points.iter().map(&to_px).collect();
             draw_points(img, &px, Rgb([255, 255, 255]));
         }

@@ -1,23 +1,23 @@
 //! The service as a real process over real shared memory, with a real (untrained) exported
-//! cascade: every frame answered once and in order, malformed frames, a bad model, two
-//! streams, a killed consumer, overload under a small budget, a killed and restarted service.
+//! cascade: every frame answered once and in order, several consumers of one stream, a burst
+//! from a producer that exits at once, malformed frames, a bad model, two streams, a killed
+//! consumer, overload under a small budget, a killed and restarted service.
 //!
 //! Every test uses its own iceoryx2 prefix, bounds every wait, and kills its children when it
-//! ends, passing or failing (the `Proc` guard). The tests take turns (one service at a time),
-//! so the loaded 2-core machine runs one libtorch process of ours at once. Nothing here
-//! asserts a time except the budget logic of the overload test, which is checked from the
-//! results' own timestamps.
+//! ends, passing or failing ([`Proc`]). The tests take turns (one service at a time), so the
+//! loaded 2-core machine runs one libtorch process of ours at once. Nothing here asserts a
+//! time: the budget logic of the overload test is checked from the results' own timestamps.
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::mpsc::{channel, Receiver};
-use std::sync::{Arc, Mutex, MutexGuard, OnceLock};
+use std::process::{Command, ExitStatus};
+use std::sync::{Mutex, MutexGuard, OnceLock};
 use std::time::{Duration, Instant};
 
 use kinehand_client::prelude::*;
+use kinehand_client::transport::qos;
+use kinehand_tests::process::Proc;
 
-const SERVICE: &str = env!("CARGO_BIN_EXE_kinehand-service");
+const SERVICE: &str = env!("CARGO_BIN_EXE_kinehand-test-service");
 /// Start-up of a service (libtorch, model load, warm-up) on a loaded machine, and other
 /// generous bounds.
 const STARTUP: Duration = Duration::from_secs(180);
@@ -34,19 +34,6 @@ fn serial() -> MutexGuard<'static, ()> {
     // iceoryx2 warns that it runs without a config file; errors are still shown.
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     LOCK.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-fn workspace_root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
-}
-
-fn python() -> PathBuf {
-    let venv = workspace_root().join(".venv/bin/python");
-    if venv.exists() {
-        venv
-    } else {
-        PathBuf::from("python3")
-    }
 }
 
 /// An untrained cascade exported as training exports one, once per test run, in
@@ -66,127 +53,9 @@ fn model() -> &'static Path {
             }
         }
         let dir = tmp.join(format!("service-model-{}", std::process::id()));
-        let status = Command::new(python())
-            .args(["-m", "kinehand_training.export_test_model", "--out"])
-            .arg(&dir)
-            .current_dir(workspace_root().join("training"))
-            .status()
-            .expect("run the project's python (scripts/env.sh makes .venv)");
-        assert!(status.success(), "exporting the test model failed");
+        kinehand_tests::export_test_model(&dir, "variable", "box,rot,scale");
         dir
     })
-}
-
-/// A child process whose stdout lines arrive on a channel and whose stderr is kept (and
-/// echoed); killed (SIGKILL) and reaped on drop so a failing test leaves nothing behind.
-struct Proc {
-    name: String,
-    child: Child,
-    lines: Receiver<String>,
-    stderr: Arc<Mutex<Vec<String>>>,
-}
-
-impl Proc {
-    fn spawn(name: &str, mut command: Command) -> Proc {
-        let mut child = command
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("spawn {name}: {e}"));
-        let stdout = child.stdout.take().expect("piped stdout");
-        let stderr = child.stderr.take().expect("piped stderr");
-        let (tx, lines) = channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        let kept = Arc::new(Mutex::new(Vec::new()));
-        let sink = Arc::clone(&kept);
-        let tag = name.to_owned();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-                eprintln!("[{tag}] {line}");
-                sink.lock().unwrap().push(line);
-            }
-        });
-        Proc {
-            name: name.to_owned(),
-            child,
-            lines,
-            stderr: kept,
-        }
-    }
-
-    /// The next stdout line, or `None` at end of output or timeout.
-    fn line(&self, timeout: Duration) -> Option<String> {
-        self.lines.recv_timeout(timeout).ok()
-    }
-
-    /// Waits for a stdout line starting with `start`.
-    fn expect(&mut self, start: &str, timeout: Duration) -> String {
-        let deadline = Instant::now() + timeout;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.line(left) {
-                Some(l) if l.starts_with(start) => return l,
-                Some(_) => continue,
-                None => {
-                    let status = self.child.try_wait().ok().flatten();
-                    panic!(
-                        "{}: no line starting {start:?} within {timeout:?} (exit: {status:?}); stderr:\n{}",
-                        self.name,
-                        self.stderr_text()
-                    )
-                }
-            }
-        }
-    }
-
-    fn stderr_text(&self) -> String {
-        self.stderr.lock().unwrap().join("\n")
-    }
-
-    fn is_running(&mut self) -> bool {
-        matches!(self.child.try_wait(), Ok(None))
-    }
-
-    fn wait(&mut self, timeout: Duration) -> ExitStatus {
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Some(status) = self.child.try_wait().expect("try_wait") {
-                return status;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "{} did not exit within {timeout:?}",
-                self.name
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-
-    fn terminate(&self) {
-        let ok = Command::new("kill")
-            .args(["-TERM", &self.child.id().to_string()])
-            .status()
-            .is_ok_and(|s| s.success());
-        assert!(ok, "kill -TERM {}", self.child.id());
-    }
-
-    fn kill(&mut self) {
-        let _ = self.child.kill(); // SIGKILL on Unix
-        let _ = self.child.wait();
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        self.kill();
-    }
 }
 
 /// Starts the service under `prefix` with the test model and `args`, and waits for `ready`.
@@ -358,12 +227,13 @@ fn every_frame_is_answered_exactly_once_in_order() {
     };
     assert_eq!(last.frames_in, N);
     assert_eq!(last.out(Status::OK), N);
-    assert_eq!((last.streams, last.workers, last.frames_gap), (1, 1, 0));
+    // Two workers: the default.
+    assert_eq!((last.streams, last.workers, last.frames_gap), (1, 2, 0));
     assert_eq!(last.cumulative.end_to_end.count, N);
     assert!(last.cumulative.inference.p50_ns > 0 && last.batches > 0);
 
     // SIGTERM: a clean stop with the summary.
-    svc.terminate();
+    svc.signal("TERM");
     let status = svc.wait(STARTUP);
     assert!(status.success(), "clean exit: {status:?}");
     svc.expect("kinehand-service summary", Duration::from_secs(10));
@@ -387,6 +257,81 @@ fn every_frame_is_answered_exactly_once_in_order() {
         .and_then(|s| s.trim().parse().ok())
         .unwrap_or_else(|| panic!("no localization counts in:\n{stderr}"));
     assert!(tracked > 0, "tracking seeded localization: {stderr}");
+}
+
+#[test]
+fn several_consumers_of_one_stream_each_see_every_result_in_order() {
+    let _turn = serial();
+    let prefix = unique_prefix("svc-fanout");
+    let _svc = service(&prefix, &["--latency-budget-ms", "30000"]);
+    // Two consumers here (each with its own node, as separate applications have) and one in
+    // a process of its own, all there before the first frame.
+    let here = [
+        Consumer::new(&prefix, 0).expect("consumer a"),
+        Consumer::new(&prefix, 0).expect("consumer b"),
+    ];
+    let mut there = consumer_process(&prefix);
+    let mut p = producer(&prefix, 0);
+    const N: u64 = 60;
+    let first = exchange(&here[0], N, 8, |i| send_frame(&mut p, i, HandHint::none()));
+    assert_in_order(&first, 0);
+    // The second one was not read meanwhile: its buffer (256) holds all N.
+    let mut second = Vec::new();
+    while (second.len() as u64) < N {
+        match here[1].next(RESULT_WAIT).expect("receive") {
+            Some(r) => second.push(r),
+            None => panic!("consumer b got {} of {N}", second.len()),
+        }
+    }
+    assert_eq!(first, second, "the same results, in the same order");
+    assert_eq!(
+        results_of(&mut there, N as usize),
+        (0..N).collect::<Vec<_>>(),
+        "the consumer process got every result in order"
+    );
+    for c in &here {
+        assert_eq!(c.try_next().expect("receive"), None, "exactly once");
+    }
+}
+
+#[test]
+fn a_burst_from_a_producer_that_exits_at_once_is_answered_in_full() {
+    let _turn = serial();
+    let prefix = unique_prefix("svc-burst");
+    let svc = service(&prefix, &["--latency-budget-ms", "30000"]);
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    // A burst the service's frames buffer holds, from a process that ends right after
+    // sending. The service is stopped meanwhile, so it certainly has not connected to the
+    // new producer's shared memory before the producer is done: what was a race under load
+    // (the frames removed with the exiting producer) happens every time here.
+    let burst = qos::FRAMES_SUBSCRIBER_BUFFER as u64;
+    svc.signal("STOP");
+    let mut producer = helper_process(
+        "helper_producer",
+        &prefix,
+        &[
+            ("KINEHAND_HELPER_FRAMES", burst.to_string()),
+            ("KINEHAND_HELPER_LINGER_S", "120".into()),
+        ],
+    );
+    producer.expect(&format!("sent {burst}"), STARTUP);
+    let early_exit = producer.wait_timeout(Duration::from_secs(1));
+    svc.signal("CONT");
+    assert!(
+        early_exit.is_none(),
+        "the producer left ({early_exit:?}) before the service could answer its frames"
+    );
+    let status = producer.wait(STARTUP);
+    assert!(status.success(), "{status:?}");
+    let mut results = Vec::new();
+    while (results.len() as u64) < burst {
+        match consumer.next(RESULT_WAIT).expect("receive") {
+            Some(r) => results.push(r),
+            None => panic!("{} of {burst} burst frames answered", results.len()),
+        }
+    }
+    assert_in_order(&results, 0);
+    assert_eq!(consumer.try_next().expect("receive"), None, "exactly once");
 }
 
 #[test]
@@ -486,14 +431,11 @@ fn failed_start(args: &[&str], path: &Path) -> (ExitStatus, String) {
         ])
         .args(args);
     let mut p = Proc::spawn("service", command);
+    // Returns once both pipes are closed, so all of stdout and stderr is in.
     let status = p.wait(STARTUP);
-    // Let the stderr reader finish.
-    std::thread::sleep(Duration::from_millis(200));
-    assert!(
-        p.line(Duration::from_millis(100))
-            .is_none_or(|l| l != "ready"),
-        "never ready"
-    );
+    while let Some(l) = p.line(Duration::ZERO) {
+        assert_ne!(l, "ready", "a service that cannot start is never ready");
+    }
     let stderr = p.stderr_text();
     let line = stderr
         .lines()
@@ -619,25 +561,46 @@ fn two_streams_each_consumer_sees_only_its_stream_in_order() {
     assert_eq!(c1.try_next().unwrap(), None);
 }
 
-/// Re-runs this test binary as a consumer process (`helper_consumer` below).
-fn consumer_process(prefix: &str) -> Proc {
+/// Re-runs this test binary as a helper process: the ignored test `helper` (`helper_consumer`
+/// or `helper_producer` below) with `KINEHAND_HELPER_PREFIX` and `env` set.
+fn helper_process(helper: &str, prefix: &str, env: &[(&str, String)]) -> Proc {
     let mut command = Command::new(std::env::current_exe().expect("test binary"));
     command
         .args([
             "--exact",
-            "helper_consumer",
+            helper,
             "--ignored",
             "--nocapture",
             "--test-threads",
             "1",
         ])
-        .env("KINEHAND_HELPER_PREFIX", prefix);
-    let mut p = Proc::spawn("consumer", command);
+        .env("KINEHAND_HELPER_PREFIX", prefix)
+        .envs(env.iter().map(|(k, v)| (k, v)));
+    Proc::spawn(helper, command)
+}
+
+/// A consumer process of stream 0, its port open (`ready` seen).
+fn consumer_process(prefix: &str) -> Proc {
+    let mut p = helper_process("helper_consumer", prefix, &[]);
     p.expect("ready", STARTUP);
     p
 }
 
-/// Not a test: the body of the consumer process of `consumer_process`.
+/// The sequence numbers of `n` `result SEQ STATUS` lines of a consumer process, each line's
+/// status `ok`.
+fn results_of(consumer: &mut Proc, n: usize) -> Vec<u64> {
+    (0..n)
+        .map(|_| {
+            let line = consumer.expect("result ", RESULT_WAIT);
+            let rest = &line["result ".len()..];
+            assert!(rest.ends_with(" ok"), "{line}");
+            rest.split(' ').next().unwrap().parse().unwrap()
+        })
+        .collect()
+}
+
+/// Not a test: the body of the consumer process of `consumer_process`; prints
+/// `result SEQ STATUS` per result.
 #[test]
 #[ignore = "helper process, started by the tests"]
 fn helper_consumer() {
@@ -653,6 +616,26 @@ fn helper_consumer() {
             println!("result {} {}", r.sequence, r.status);
         }
     }
+}
+
+/// Not a test: a producer process that sends `KINEHAND_HELPER_FRAMES` frames of stream 0 at
+/// once, prints `sent N` and ends — its `Producer` lingering on drop (at most
+/// `KINEHAND_HELPER_LINGER_S`) until the last frame is answered.
+#[test]
+#[ignore = "helper process, started by the tests"]
+fn helper_producer() {
+    let Ok(prefix) = std::env::var("KINEHAND_HELPER_PREFIX") else {
+        return;
+    };
+    let var = |k: &str| std::env::var(k).unwrap_or_else(|_| panic!("{k} not set"));
+    let frames: u64 = var("KINEHAND_HELPER_FRAMES").parse().unwrap();
+    let linger: f64 = var("KINEHAND_HELPER_LINGER_S").parse().unwrap();
+    let mut p = producer(&prefix, 0);
+    p.set_linger(Duration::from_secs_f64(linger));
+    for i in 0..frames {
+        send_frame(&mut p, i, HandHint::none());
+    }
+    println!("\nsent {frames}");
 }
 
 #[test]
@@ -677,34 +660,29 @@ fn a_consumer_killed_mid_stream_leaves_the_service_serving() {
     }
     victim.kill();
 
-    // More results than a dead subscriber's buffer holds.
-    let n = 2 * kinehand_client::transport::qos::RESULTS_SUBSCRIBER_BUFFER as u64;
+    // More results than a dead subscriber's buffer holds; the other consumer gets them all.
+    let n = 2 * qos::RESULTS_SUBSCRIBER_BUFFER as u64;
+    let first = i;
     let results = exchange(&watcher, n, 8, |_| {
         let s = send_frame(&mut p, i, HandHint::none());
         i += 1;
         s
     });
+    let seqs: Vec<u64> = results.iter().map(|r| r.sequence).collect();
+    assert_eq!(seqs, (first..first + n).collect::<Vec<_>>(), "none lost");
     assert!(results.iter().all(|r| r.status == Status::OK));
     assert!(svc.is_running(), "the service survived the killed consumer");
 
-    let fresh = consumer_process(&prefix);
-    let mut seqs = Vec::new();
-    let deadline = Instant::now() + STARTUP;
-    while seqs.len() < 10 {
-        assert!(Instant::now() < deadline, "fresh consumer got {seqs:?}");
-        exchange(&watcher, 1, 1, |_| send_frame(&mut p, i, HandHint::none()));
+    // A new consumer process attaches and sees the frames sent after it is ready.
+    let mut fresh = consumer_process(&prefix);
+    let first = i;
+    exchange(&watcher, 10, 4, |_| {
+        let s = send_frame(&mut p, i, HandHint::none());
         i += 1;
-        while let Some(l) = fresh.line(Duration::from_millis(10)) {
-            if let Some(rest) = l.strip_prefix("result ") {
-                assert!(rest.ends_with(" ok"), "{l}");
-                seqs.push(rest.split(' ').next().unwrap().parse::<u64>().unwrap());
-            }
-        }
-    }
-    assert!(
-        seqs.windows(2).all(|w| w[1] == w[0] + 1),
-        "in order: {seqs:?}"
-    );
+        s
+    });
+    let seqs = results_of(&mut fresh, 10);
+    assert_eq!(seqs, (first..first + 10).collect::<Vec<_>>(), "in order");
     assert!(svc.is_running());
 }
 
@@ -764,12 +742,8 @@ fn overload_answers_every_frame_and_the_excess_late() {
             Status::OK => {
                 assert!(
                     age_at_start <= budget_ns,
-                    "an ok frame started at {age_at_start} ns"
+                    "an ok frame started at {age_at_start} ns, over the {budget_ns} ns budget"
                 );
-                // End to end: the budget plus one frame's work; the margin is for the loaded
-                // machine, not a performance claim.
-                let e2e = r.published_ns - r.capture_ns;
-                assert!(e2e < budget_ns + 2_000_000_000, "e2e {e2e} ns");
             }
             _ => {
                 assert!(

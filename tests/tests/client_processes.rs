@@ -1,111 +1,33 @@
-//! Real processes over real shared memory: `kinehand-echo` stands in for the service.
+//! The client library between real processes over real shared memory: `kinehand-echo`
+//! stands in for the service (the service itself: `service.rs`).
 //!
 //! Every test uses its own iceoryx2 prefix, bounds every wait, and kills its children when it
-//! ends, passing or failing (the `Proc` guard). Nothing here asserts a time.
+//! ends, passing or failing ([`Proc`]). Nothing here asserts a time.
 
-use std::io::{BufRead, BufReader};
-use std::process::{Child, Command, ExitStatus, Stdio};
-use std::sync::mpsc::{channel, Receiver};
+use std::process::Command;
 use std::time::{Duration, Instant};
 
 use kinehand_client::prelude::*;
 use kinehand_client::transport;
+use kinehand_tests::process::Proc;
 
-const ECHO: &str = env!("CARGO_BIN_EXE_kinehand-echo");
+const ECHO: &str = env!("CARGO_BIN_EXE_kinehand-test-echo");
 const STARTUP: Duration = Duration::from_secs(30);
 
-/// A child process whose stdout lines arrive on a channel; killed (SIGKILL) and reaped on
-/// drop so a failing test leaves nothing behind.
-struct Proc {
-    name: String,
-    child: Child,
-    lines: Receiver<String>,
-}
-
-impl Proc {
-    fn spawn(name: &str, args: &[&str]) -> Proc {
-        let mut child = Command::new(ECHO)
-            .args(args)
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::inherit())
-            .spawn()
-            .unwrap_or_else(|e| panic!("spawn {ECHO} {args:?}: {e}"));
-        let stdout = child.stdout.take().expect("piped stdout");
-        let (tx, lines) = channel();
-        std::thread::spawn(move || {
-            for line in BufReader::new(stdout).lines().map_while(Result::ok) {
-                if tx.send(line).is_err() {
-                    break;
-                }
-            }
-        });
-        Proc {
-            name: name.to_owned(),
-            child,
-            lines,
-        }
-    }
-
-    /// The next stdout line, or `None` at end of output or timeout.
-    fn line(&self, timeout: Duration) -> Option<String> {
-        self.lines.recv_timeout(timeout).ok()
-    }
-
-    /// Waits for a line starting with `start`, returning it.
-    fn expect(&self, start: &str, timeout: Duration) -> String {
-        let deadline = Instant::now() + timeout;
-        loop {
-            let left = deadline.saturating_duration_since(Instant::now());
-            match self.line(left) {
-                Some(l) if l.starts_with(start) => return l,
-                Some(_) => continue,
-                None => panic!(
-                    "{}: no line starting {start:?} within {timeout:?}",
-                    self.name
-                ),
-            }
-        }
-    }
-
-    fn is_running(&mut self) -> bool {
-        matches!(self.child.try_wait(), Ok(None))
-    }
-
-    fn wait(&mut self, timeout: Duration) -> ExitStatus {
-        let deadline = Instant::now() + timeout;
-        loop {
-            if let Some(status) = self.child.try_wait().expect("try_wait") {
-                return status;
-            }
-            assert!(
-                Instant::now() < deadline,
-                "{} did not exit within {timeout:?}",
-                self.name
-            );
-            std::thread::sleep(Duration::from_millis(20));
-        }
-    }
-
-    fn kill(&mut self) {
-        let _ = self.child.kill(); // SIGKILL on Unix
-        let _ = self.child.wait();
-    }
-}
-
-impl Drop for Proc {
-    fn drop(&mut self) {
-        self.kill();
-    }
+/// `kinehand-echo ARGS` as a child process.
+fn echo_process(name: &str, args: &[&str]) -> Proc {
+    let mut command = Command::new(ECHO);
+    command.args(args);
+    Proc::spawn(name, command)
 }
 
 fn serve(prefix: &str) -> Proc {
-    let echo = Proc::spawn(
+    let mut server = echo_process(
         "echo",
         &["serve", "--prefix", prefix, "--max-seconds", "300"],
     );
-    echo.expect("ready", STARTUP);
-    echo
+    server.expect("ready", STARTUP);
+    server
 }
 
 /// A frame the echo answers `ok`.
@@ -126,7 +48,7 @@ fn every_frame_answered_once_in_order_across_three_processes() {
     // Lockstep: the producer waits for each result, so no buffer can overflow however the
     // machine schedules the three processes; it reports the round-trip times.
     const N: u64 = 200;
-    let mut producer = Proc::spawn(
+    let mut producer = echo_process(
         "producer",
         &[
             "produce",
@@ -153,11 +75,52 @@ fn every_frame_answered_once_in_order_across_three_processes() {
     producer.expect("sent 200", STARTUP);
     assert!(producer.wait(STARTUP).success());
     assert_eq!(consumer.try_next().expect("receive"), None, "exactly once");
+}
 
-    // Not tested here: a burst from a *new* producer process that sends at once and exits.
-    // With history 0 its first frames can be lost when the echo has not connected to the new
-    // publisher yet (seen once in a CI-style run under load): the producer does not wait for
-    // a connected subscriber. An open problem of the client, noted in the issue.
+#[test]
+fn a_new_producer_that_sends_a_burst_and_exits_at_once_loses_no_frame() {
+    let prefix = unique_prefix("burst");
+    let server = serve(&prefix);
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    // The echo is stopped while the burst goes out, so the producer is done before the echo
+    // can have connected to its shared memory: the race that lost frames under load (they
+    // went with the exiting producer's memory) happens every time here. The producer must
+    // stay until the echo has answered.
+    let burst = transport::qos::FRAMES_SUBSCRIBER_BUFFER.to_string();
+    server.signal("STOP");
+    let mut producer = echo_process(
+        "burst",
+        &[
+            "produce",
+            "--prefix",
+            &prefix,
+            "--frames",
+            &burst,
+            "--width",
+            "320",
+            "--height",
+            "240",
+            "--linger-s",
+            "120",
+        ],
+    );
+    producer.expect(&format!("sent {burst}"), STARTUP);
+    let early_exit = producer.wait_timeout(Duration::from_secs(1));
+    server.signal("CONT");
+    assert!(
+        early_exit.is_none(),
+        "the producer left ({early_exit:?}) before its frames were answered"
+    );
+    assert!(producer.wait(STARTUP).success());
+    for expected in 0..transport::qos::FRAMES_SUBSCRIBER_BUFFER as u64 {
+        let r = consumer
+            .next(Duration::from_secs(20))
+            .expect("receive")
+            .unwrap_or_else(|| panic!("no result for burst frame {expected}"));
+        assert_eq!(r.sequence, expected, "in order, none lost");
+        assert_eq!(r.status, Status::OK, "{}", r.reason_text());
+    }
+    assert_eq!(consumer.try_next().expect("receive"), None, "exactly once");
 }
 
 #[test]
@@ -167,7 +130,7 @@ fn killed_consumer_leaves_producer_and_service_running_and_a_new_one_attaches() 
     let mut producer = Producer::new(&prefix, 0, 64, 48).expect("producer");
     producer.set_intrinsics(475.065948, 475.065857, 31.5, 23.5);
 
-    let mut victim = Proc::spawn(
+    let mut victim = echo_process(
         "victim",
         &["consume", "--prefix", &prefix, "--timeout-s", "60"],
     );
@@ -184,7 +147,7 @@ fn killed_consumer_leaves_producer_and_service_running_and_a_new_one_attaches() 
             }
         }
     }
-    let victim_pid = victim.child.id() as i32;
+    let victim_pid = victim.pid() as i32;
     victim.kill();
 
     // The producer and the echo carry on while the dead subscriber is still registered;
@@ -209,7 +172,7 @@ fn killed_consumer_leaves_producer_and_service_running_and_a_new_one_attaches() 
         "node of killed pid {victim_pid} still listed dead: {dead:?}"
     );
 
-    let mut fresh = Proc::spawn(
+    let mut fresh = echo_process(
         "fresh",
         &[
             "consume",

@@ -1,0 +1,441 @@
+//! The live tools end to end, with real processes: `bench`, `demo`, `camera synth` and
+//! `camera replay` against a running service with `watch`, and argument errors. Each test
+//! uses its own iceoryx2 prefix, runs under a time limit and kills what it started, also when
+//! an assertion fails. The service is this package's `kinehand` binary started as
+//! `kinehand-service` (what `demo` and `bench` do too). Nothing here asserts a time or speed.
+
+use std::io::{BufRead, BufReader, Read};
+use std::os::unix::process::CommandExt;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::{mpsc, Mutex};
+use std::time::{Duration, Instant};
+
+const KINEHAND: &str = env!("CARGO_BIN_EXE_kinehand");
+/// Generous: debug builds, two cores, maybe a training run beside the tests.
+const LIMIT: Duration = Duration::from_secs(240);
+
+/// One service-running test at a time: they would only slow each other down on a small
+/// machine.
+static SERIAL: Mutex<()> = Mutex::new(());
+
+fn serial() -> std::sync::MutexGuard<'static, ()> {
+    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
+}
+
+fn model() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/default")
+}
+
+fn prefix(tag: &str) -> String {
+    kinehand_proto::unique_prefix(tag)
+}
+
+/// A child process killed (and reaped) when dropped, so a failing test leaves none behind.
+struct Guard {
+    child: Option<Child>,
+    name: String,
+}
+
+impl Guard {
+    fn spawn(name: &str, command: &mut Command) -> Guard {
+        let child = command
+            .stdin(Stdio::null())
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
+        Guard {
+            child: Some(child),
+            name: name.into(),
+        }
+    }
+
+    fn child(&mut self) -> &mut Child {
+        self.child.as_mut().expect("running")
+    }
+
+    /// Waits up to `limit` for the exit; returns (success, stdout, stderr). Panics (after
+    /// killing it) when it runs longer.
+    fn finish(mut self, limit: Duration) -> (bool, String, String) {
+        let mut child = self.child.take().expect("running");
+        let out = read_all(child.stdout.take());
+        let err = read_all(child.stderr.take());
+        let start = Instant::now();
+        let status = loop {
+            if let Some(s) = child.try_wait().expect("try_wait") {
+                break s;
+            }
+            if start.elapsed() > limit {
+                let _ = child.kill();
+                let _ = child.wait();
+                panic!(
+                    "{} ran longer than {} s\nstdout:\n{}\nstderr:\n{}",
+                    self.name,
+                    limit.as_secs(),
+                    out.recv().unwrap_or_default(),
+                    err.recv().unwrap_or_default()
+                );
+            }
+            std::thread::sleep(Duration::from_millis(50));
+        };
+        (
+            status.success(),
+            out.recv().unwrap_or_default(),
+            err.recv().unwrap_or_default(),
+        )
+    }
+
+    /// SIGTERM and wait (the service drains and prints its summary).
+    fn terminate(mut self) -> (bool, String, String) {
+        let pid = rustix::process::Pid::from_child(self.child());
+        let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
+        self.finish(Duration::from_secs(60))
+    }
+}
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        if let Some(mut c) = self.child.take() {
+            let _ = c.kill();
+            let _ = c.wait();
+        }
+    }
+}
+
+fn read_all(pipe: Option<impl Read + Send + 'static>) -> mpsc::Receiver<String> {
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut s = String::new();
+        if let Some(mut p) = pipe {
+            let _ = p.read_to_string(&mut s);
+        }
+        let _ = tx.send(s);
+    });
+    rx
+}
+
+fn kinehand(args: &[&str]) -> Command {
+    let mut c = Command::new(KINEHAND);
+    c.args(args);
+    c
+}
+
+/// Runs `kinehand ARGS` to the end within [`LIMIT`].
+fn run(args: &[&str]) -> (bool, String, String) {
+    Guard::spawn(&format!("kinehand {}", args.join(" ")), &mut kinehand(args)).finish(LIMIT)
+}
+
+/// The service on the default model under `prefix`, once it printed `ready`. Its stdout is
+/// left to the returned guard after that.
+fn start_service(prefix: &str) -> Guard {
+    let mut command = Command::new(KINEHAND);
+    command.arg0("kinehand-service").args([
+        "--model-dir",
+        model().to_str().unwrap(),
+        "--prefix",
+        prefix,
+    ]);
+    let mut guard = Guard::spawn("kinehand-service", &mut command);
+    let stdout = guard.child().stdout.take().expect("piped");
+    let (tx, rx) = mpsc::channel();
+    std::thread::spawn(move || {
+        let mut lines = BufReader::new(stdout).lines();
+        for line in lines.by_ref().map_while(Result::ok) {
+            if line.trim() == "ready" {
+                let _ = tx.send(());
+                break;
+            }
+        }
+        // Keep reading so the service never blocks on a full pipe.
+        for _ in lines {}
+    });
+    if rx.recv_timeout(LIMIT).is_err() {
+        let err = read_all(guard.child().stderr.take());
+        drop(guard);
+        panic!(
+            "the service was not ready:\n{}",
+            err.recv_timeout(Duration::from_secs(5)).unwrap_or_default()
+        );
+    }
+    guard
+}
+
+fn number_after(text: &str, key: &str) -> Option<f64> {
+    let rest = &text[text.find(key)? + key.len()..];
+    let end = rest
+        .find(|c: char| !(c.is_ascii_digit() || c == '.'))
+        .unwrap_or(rest.len());
+    rest[..end].parse().ok()
+}
+
+#[test]
+fn bench_at_a_modest_rate_ends_with_the_line_and_loses_no_frame() {
+    let _serial = serial();
+    let (ok, out, err) = run(&[
+        "bench",
+        "--rate",
+        "200",
+        "--seconds",
+        "2",
+        "--warmup-seconds",
+        "0.5",
+        "--loop-frames",
+        "60",
+        "--model",
+        model().to_str().unwrap(),
+    ]);
+    assert!(ok, "bench failed\nstdout:\n{out}\nstderr:\n{err}");
+    let last = out.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("sustained ") && last.contains(" FPS, p50 ") && last.contains(" ms, p99 "),
+        "last line: {last}\n{out}"
+    );
+    assert!(
+        last.contains(", lost 0, late "),
+        "a frame was lost: {last}\n{out}"
+    );
+    let sustained = number_after(last, "sustained ").expect("a number");
+    assert!(sustained > 0.0, "{last}");
+    assert!(out.contains("warm-up"), "says it warms up:\n{out}");
+    assert!(
+        out.contains("serving streams"),
+        "shows the service's settings:\n{out}"
+    );
+}
+
+#[test]
+fn bench_over_several_rates_prints_a_table_then_the_line() {
+    let _serial = serial();
+    let (ok, out, err) = run(&[
+        "bench",
+        "--rates",
+        "100,0",
+        "--seconds",
+        "1",
+        "--warmup-seconds",
+        "0.3",
+        "--loop-frames",
+        "40",
+        "--max-batch",
+        "8",
+        "--model",
+        model().to_str().unwrap(),
+    ]);
+    assert!(ok, "bench failed\nstdout:\n{out}\nstderr:\n{err}");
+    assert!(
+        out.contains("offered") && out.contains("sustained"),
+        "{out}"
+    );
+    assert!(
+        out.contains("max batch 8"),
+        "the option reached the service:\n{out}"
+    );
+    let rows = out
+        .lines()
+        .filter(|l| l.trim_start().starts_with("100 ") || l.trim_start().starts_with("max "))
+        .count();
+    assert_eq!(rows, 2, "one table row per rate:\n{out}");
+    assert!(
+        out.lines()
+            .last()
+            .unwrap_or_default()
+            .starts_with("sustained "),
+        "{out}"
+    );
+}
+
+#[test]
+fn demo_prints_its_summary_and_writes_snapshots() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    let out_dir = dir.path().join("demo");
+    let (ok, out, err) = run(&[
+        "demo",
+        "--seconds",
+        "3",
+        "--rate",
+        "100",
+        "--loop-frames",
+        "60",
+        "--snapshots",
+        "2",
+        "--out",
+        out_dir.to_str().unwrap(),
+        "--model",
+        model().to_str().unwrap(),
+    ]);
+    assert!(ok, "demo failed\nstdout:\n{out}\nstderr:\n{err}");
+    assert!(out.contains("kinehand demo summary"), "{out}");
+    assert!(out.contains("latency (capture → received"), "{out}");
+    let error = number_after(&out, "mean joint error vs ground truth: ")
+        .unwrap_or_else(|| panic!("no error against ground truth:\n{out}"));
+    assert!(error.is_finite() && error > 0.0, "{out}");
+    assert!(out.contains("service exit: exit status: 0"), "{out}");
+    for n in 1..=2 {
+        let png = out_dir.join(format!("snapshot-{n}.png"));
+        let img = image::open(&png).unwrap_or_else(|e| panic!("{}: {e}\n{out}", png.display()));
+        assert!(img.width() > 0 && img.height() > 0);
+    }
+}
+
+#[test]
+fn watch_sees_the_results_of_a_synthetic_camera_with_their_ground_truth_error() {
+    let _serial = serial();
+    let p = prefix("watch");
+    let service = start_service(&p);
+    let watch = Guard::spawn(
+        "kinehand watch",
+        &mut kinehand(&["watch", "--prefix", &p, "--seconds", "5"]),
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    let (ok, out, err) = run(&[
+        "camera",
+        "synth",
+        "--prefix",
+        &p,
+        "--rate",
+        "100",
+        "--seconds",
+        "2",
+        "--loop-frames",
+        "60",
+    ]);
+    assert!(ok, "camera failed\nstdout:\n{out}\nstderr:\n{err}");
+    let sent = number_after(&out, "sent ").unwrap_or_else(|| panic!("{out}"));
+    assert!(sent > 0.0, "{out}");
+    let (ok, watched, err) = watch.finish(LIMIT);
+    assert!(ok, "watch failed\nstdout:\n{watched}\nstderr:\n{err}");
+    assert!(watched.contains("results/s"), "{watched}");
+    assert!(
+        watched.contains("gt error"),
+        "per-second lines carry the error:\n{watched}"
+    );
+    let results = number_after(&watched, "summary: ").unwrap_or_else(|| panic!("{watched}"));
+    assert!(results > 0.0, "{watched}");
+    assert!(
+        watched.contains("mean joint error vs ground truth: "),
+        "{watched}"
+    );
+    let (ok, _, err) = service.terminate();
+    assert!(ok, "the service did not stop cleanly:\n{err}");
+}
+
+#[test]
+fn replay_sends_nyu_frames_with_their_labels_as_ground_truth() {
+    let nyu = kinehand_data::shared_data_dir().join("nyu");
+    assert!(
+        nyu.join("test_labels_uvd.txt").is_file(),
+        "the NYU test folder is expected at {} (KINEHAND_DATA)",
+        nyu.display()
+    );
+    let _serial = serial();
+    let p = prefix("replay");
+    let service = start_service(&p);
+    let watch = Guard::spawn(
+        "kinehand watch",
+        &mut kinehand(&["watch", "--prefix", &p, "--seconds", "4"]),
+    );
+    std::thread::sleep(Duration::from_millis(500));
+    // The shared folder holds the image of frame 0 only: 1 and 2 are skipped and counted.
+    let (ok, out, err) = run(&[
+        "camera",
+        "replay",
+        "--prefix",
+        &p,
+        "--format",
+        "nyu",
+        "--root",
+        nyu.to_str().unwrap(),
+        "--frames",
+        "0..3",
+        "--rate",
+        "20",
+        "--loop",
+        "--seconds",
+        "1.5",
+    ]);
+    assert!(ok, "replay failed\nstdout:\n{out}\nstderr:\n{err}");
+    assert!(out.contains("replay: 1 nyu frames of 0..3"), "{out}");
+    assert!(out.contains("skipped 2 without an image"), "{out}");
+    assert!(out.contains("ground truth: the hand model fitted"), "{out}");
+    let (ok, watched, err) = watch.finish(LIMIT);
+    assert!(ok, "watch failed\nstdout:\n{watched}\nstderr:\n{err}");
+    let results = number_after(&watched, "summary: ").unwrap_or_else(|| panic!("{watched}"));
+    assert!(results > 0.0, "{watched}");
+    let (ok, _, err) = service.terminate();
+    assert!(ok, "the service did not stop cleanly:\n{err}");
+}
+
+/// Runs `kinehand ARGS`, expects failure, returns stderr.
+fn fails(args: &[&str]) -> String {
+    let (ok, out, err) = run(args);
+    assert!(!ok, "kinehand {args:?} succeeded:\n{out}");
+    err
+}
+
+#[test]
+fn bad_arguments_give_clear_errors() {
+    let m = model();
+    let m = m.to_str().unwrap();
+    let cases: &[(&[&str], &str)] = &[
+        (&["bench", "--rate=-5"], "rate -5 must be 0"),
+        (
+            &["bench", "--rate", "100", "--rates", "1,2"],
+            "cannot be used with",
+        ),
+        (
+            &["bench", "--seconds", "0"],
+            "--seconds 0 must be a positive",
+        ),
+        (
+            &["bench", "--attach", "--workers", "2"],
+            "with --attach the running service keeps its own",
+        ),
+        (&["bench", "--prefix", "x"], "--attach"),
+        (&["demo", "--seconds", "nan"], "must be a positive"),
+        (
+            &["demo", "--model", "/nonexistent/model"],
+            "no exported model at /nonexistent/model",
+        ),
+        (
+            &["camera", "synth", "--key-poses", "1"],
+            "--key-poses must be 2",
+        ),
+        (&["camera", "synth", "--rate", "inf"], "must be 0"),
+        (
+            &[
+                "camera",
+                "replay",
+                "--format",
+                "nyu",
+                "--root",
+                "/nonexistent/nyu",
+            ],
+            "cannot open the nyu dataset at /nonexistent/nyu",
+        ),
+        (&["watch", "--seconds=-1"], "must be a positive"),
+        // The service's own validation, reported through the tool.
+        (
+            &[
+                "bench",
+                "--rate",
+                "10",
+                "--seconds",
+                "1",
+                "--workers",
+                "0",
+                "--model",
+                m,
+            ],
+            "workers",
+        ),
+    ];
+    for (args, expected) in cases {
+        let err = fails(args);
+        assert!(
+            err.contains(expected),
+            "kinehand {args:?}: expected {expected:?} in:\n{err}"
+        );
+    }
+}
