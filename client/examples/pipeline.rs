@@ -6,14 +6,19 @@
 //! Terminal 3: `cargo run -p kinehand-client --example pipeline -- producer`
 //!
 //! The producer sends 300 synthetic frames at 100 FPS; the consumer prints what comes back
-//! and the end-to-end latency, and stops after 2 s without results.
+//! and the end-to-end latency, and stops after 5 s without results. `KINEHAND_PREFIX` picks
+//! another iceoryx2 prefix than the default (the test that runs this example does).
 
 use std::time::Duration;
 
 use kinehand_client::prelude::*;
 
+fn prefix() -> String {
+    std::env::var("KINEHAND_PREFIX").unwrap_or_else(|_| DEFAULT_PREFIX.to_string())
+}
+
 fn producer() -> Result<(), Error> {
-    let mut producer = Producer::new(DEFAULT_PREFIX, 0, 640, 480)?;
+    let mut producer = Producer::new(&prefix(), 0, 640, 480)?;
     producer.set_intrinsics(475.065948, 475.065857, 315.944855, 245.287079);
     for _ in 0..300 {
         // Zero copy: the frame is filled where the service will read it.
@@ -32,9 +37,9 @@ fn producer() -> Result<(), Error> {
 }
 
 fn consumer() -> Result<(), Error> {
-    let consumer = Consumer::new(DEFAULT_PREFIX, 0)?;
+    let consumer = Consumer::new(&prefix(), 0)?;
     println!("waiting for results (Ctrl-C to stop)");
-    while let Some(result) = consumer.next(Duration::from_secs(2))? {
+    while let Some(result) = consumer.next(Duration::from_secs(5))? {
         let latency_us = result.age_ns(monotonic_ns()) as f64 * 1e-3;
         match result.pose() {
             Some(joints) => println!(
@@ -49,7 +54,7 @@ fn consumer() -> Result<(), Error> {
             ),
         }
     }
-    println!("no result for 2 s, done");
+    println!("no result for 5 s, done");
     Ok(())
 }
 

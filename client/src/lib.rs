@@ -63,9 +63,9 @@
 //! frame after validating it (ground truth or the hint's centre stands in for the pose).
 //! `examples/pipeline.rs` is this example runnable (`-- producer` / `-- consumer`, one
 //! terminal each, with `cargo run -p kinehand-client --bin kinehand-echo -- serve` in a
-//! third); the workspace's `tests/tests/client_processes.rs` runs it with real processes, and
-//! also kills a consumer with SIGKILL to show that the others carry on and a new consumer
-//! attaches.
+//! third); `client/tests/example.rs` runs it so, as three real processes, and the workspace's
+//! `tests/tests/client_processes.rs` also kills a consumer with SIGKILL to show that the
+//! others carry on and a new consumer attaches.
 //!
 //! # Behaviour worth knowing
 //!
