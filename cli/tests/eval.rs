@@ -2,15 +2,10 @@
 //! test set, seen / unseen decided from the manifest's training subjects, the report files,
 //! and the errors a user can make.
 
-use std::path::Path;
-use std::process::{Command, Output};
+mod common;
 
-fn kinehand(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_kinehand"))
-        .args(args)
-        .output()
-        .expect("run kinehand")
-}
+use common::{kinehand, stdout};
+use std::path::Path;
 
 fn export(dir: &Path, kind: &str, stages: &str) {
     kinehand_tests::export_test_model(dir, kind, stages);
@@ -40,15 +35,6 @@ fn set_training_subjects(model: &Path, subjects: &str) {
     let text = std::fs::read_to_string(&p).unwrap();
     let text = text.replace("\"subjects\": []", &format!("\"subjects\": [{subjects}]"));
     std::fs::write(&p, text).unwrap();
-}
-
-fn stdout(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "kinehand failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).to_string()
 }
 
 #[test]

@@ -1,27 +1,14 @@
 //! `kinehand fit`, `demo` and `golden` as a user runs them: real processes, real NYU labels.
 
-use std::path::PathBuf;
-use std::process::{Command, Output};
+mod common;
 
-fn kinehand(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_kinehand"))
-        .args(args)
-        .output()
-        .expect("run kinehand")
-}
+use common::{kinehand, last_line};
+use std::path::PathBuf;
 
 fn nyu_labels() -> String {
     kinehand_data::shared_data_dir()
         .join("nyu/test_labels_uvd.txt")
         .display()
-        .to_string()
-}
-
-fn last_line(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stdout)
-        .lines()
-        .last()
-        .unwrap_or_default()
         .to_string()
 }
 

@@ -2,6 +2,9 @@
 //! labelled frames), HANDS 2017 and MSRA 2015 folders written here from synthetic hands, and
 //! folders that are not datasets.
 
+mod common;
+
+use common::{failure, kinehand, stdout};
 use kinehand_data::shards::{read_shard, shard_indices, ShardSample};
 use kinehand_data::Intrinsics;
 use kinehand_hand::prelude::*;
@@ -9,28 +12,6 @@ use kinehand_synth::{SynthConfig, SynthFrame, Synthesizer};
 use nalgebra::{Matrix3, Vector3};
 use std::fs;
 use std::path::Path;
-use std::process::{Command, Output};
-
-fn kinehand(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_kinehand"))
-        .args(args)
-        .output()
-        .expect("run kinehand")
-}
-
-fn stdout(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "kinehand failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout).to_string()
-}
-
-fn failure(o: &Output) -> String {
-    assert!(!o.status.success(), "expected a failure");
-    String::from_utf8_lossy(&o.stderr).to_string()
-}
 
 /// Checks `N frames in T.T s (R frames/s), S skipped` and returns (N, S).
 fn summary(out: &str) -> (usize, usize) {

@@ -1,35 +1,17 @@
 //! `kinehand score` as a user runs it: the published NYU numbers, hand-made files with known
 //! errors, and the errors a user can make.
 
-use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+mod common;
 
-fn kinehand(args: &[&str], cwd: &Path) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_kinehand"))
-        .args(args)
-        .current_dir(cwd)
-        .output()
-        .expect("run kinehand")
-}
+use common::{failure, kinehand_in, last_line};
+use std::path::{Path, PathBuf};
+use std::process::Output;
 
 fn nyu(file: &str) -> String {
     kinehand_data::shared_data_dir()
         .join("nyu")
         .join(file)
         .display()
-        .to_string()
-}
-
-fn last_line(o: &Output) -> String {
-    assert!(
-        o.status.success(),
-        "kinehand failed: {}",
-        String::from_utf8_lossy(&o.stderr)
-    );
-    String::from_utf8_lossy(&o.stdout)
-        .lines()
-        .last()
-        .unwrap_or_default()
         .to_string()
 }
 
@@ -49,7 +31,7 @@ fn score(format: &str, labels: &str, predictions: &str, out_dir: Option<&Path>) 
         args.extend(["--out-dir", &dir]);
     }
     let cwd = tempfile::tempdir().unwrap();
-    let o = kinehand(&args, cwd.path());
+    let o = kinehand_in(&args, cwd.path());
     // Without --out-dir nothing is written, not even into the working directory.
     assert_eq!(std::fs::read_dir(cwd.path()).unwrap().count(), 0);
     o
@@ -247,11 +229,6 @@ fn icvl_files_score_with_icvl_intrinsics() {
     // Both frames' worst joint is 40 mm away.
     assert_eq!(j["within_d"][39], 0.0);
     assert_eq!(j["within_d"][40], 1.0);
-}
-
-fn failure(o: &Output) -> String {
-    assert!(!o.status.success(), "expected a failure");
-    String::from_utf8_lossy(&o.stderr).to_string()
 }
 
 #[test]

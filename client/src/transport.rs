@@ -37,6 +37,7 @@
 //! `ipc::Service`, but ports and samples are `Send`, so a received frame can move to a worker
 //! thread and a [`Producer`](crate::Producer) to a camera thread.
 
+use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
 use iceoryx2::node::NodeView;
@@ -46,6 +47,7 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
+use iceoryx2::service::builder::publish_subscribe::Builder as PubSubBuilder;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use kinehand_proto::{
@@ -93,10 +95,43 @@ pub mod qos {
     pub const STATS_MAX_SUBSCRIBERS: usize = 16;
     /// Stats: samples queued per subscriber.
     pub const STATS_SUBSCRIBER_BUFFER: usize = 4;
+    /// Stats: samples a subscriber may hold at once.
+    pub const STATS_SUBSCRIBER_BORROWED: usize = 2;
     /// Event services: notifiers (one per publisher).
     pub const EVENT_MAX_NOTIFIERS: usize = 4;
     /// Event services: listeners (one per subscriber).
     pub const EVENT_MAX_LISTENERS: usize = 16;
+
+    /// The port and queue sizes of one pub-sub service.
+    #[derive(Clone, Copy, Debug)]
+    pub struct PubSub {
+        pub max_publishers: usize,
+        pub max_subscribers: usize,
+        pub subscriber_buffer: usize,
+        pub subscriber_borrowed: usize,
+    }
+
+    /// The frames services.
+    pub const FRAMES: PubSub = PubSub {
+        max_publishers: FRAMES_MAX_PUBLISHERS,
+        max_subscribers: FRAMES_MAX_SUBSCRIBERS,
+        subscriber_buffer: FRAMES_SUBSCRIBER_BUFFER,
+        subscriber_borrowed: FRAMES_SUBSCRIBER_BORROWED,
+    };
+    /// The results services.
+    pub const RESULTS: PubSub = PubSub {
+        max_publishers: RESULTS_MAX_PUBLISHERS,
+        max_subscribers: RESULTS_MAX_SUBSCRIBERS,
+        subscriber_buffer: RESULTS_SUBSCRIBER_BUFFER,
+        subscriber_borrowed: RESULTS_SUBSCRIBER_BORROWED,
+    };
+    /// The stats service.
+    pub const STATS: PubSub = PubSub {
+        max_publishers: STATS_MAX_PUBLISHERS,
+        max_subscribers: STATS_MAX_SUBSCRIBERS,
+        subscriber_buffer: STATS_SUBSCRIBER_BUFFER,
+        subscriber_borrowed: STATS_SUBSCRIBER_BORROWED,
+    };
 }
 
 /// Creates an iceoryx2 node named `name` (a label for `iox2 node list`; need not be unique).
@@ -143,6 +178,21 @@ fn service_name(name: &str) -> Result<ServiceName> {
     ServiceName::new(name).map_err(|_| Error::ServiceName(name.to_owned()))
 }
 
+/// The settings every kinehand pub-sub service shares (safe overflow, no history) and its own
+/// port and queue sizes.
+fn with_qos<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend>(
+    builder: PubSubBuilder<P, H, Ipc>,
+    q: qos::PubSub,
+) -> PubSubBuilder<P, H, Ipc> {
+    builder
+        .enable_safe_overflow(true)
+        .history_size(0)
+        .max_publishers(q.max_publishers)
+        .max_subscribers(q.max_subscribers)
+        .subscriber_max_buffer_size(q.subscriber_buffer)
+        .subscriber_max_borrowed_samples(q.subscriber_borrowed)
+}
+
 fn open_event(node: &Node<Ipc>, name: &ServiceName) -> Result<EventService> {
     node.service_builder(name)
         .event()
@@ -162,13 +212,8 @@ pub fn open_frames(
     let pubsub = node
         .service_builder(&name)
         .publish_subscribe::<[u16]>()
-        .user_header::<FrameHeader>()
-        .enable_safe_overflow(true)
-        .history_size(0)
-        .max_publishers(qos::FRAMES_MAX_PUBLISHERS)
-        .max_subscribers(qos::FRAMES_MAX_SUBSCRIBERS)
-        .subscriber_max_buffer_size(qos::FRAMES_SUBSCRIBER_BUFFER)
-        .subscriber_max_borrowed_samples(qos::FRAMES_SUBSCRIBER_BORROWED)
+        .user_header::<FrameHeader>();
+    let pubsub = with_qos(pubsub, qos::FRAMES)
         .open_or_create()
         .map_err(transport("open frames service"))?;
     Ok((pubsub, open_event(node, &name)?))
@@ -183,13 +228,8 @@ pub fn open_results(
     let name = service_name(&results_service(prefix, stream))?;
     let pubsub = node
         .service_builder(&name)
-        .publish_subscribe::<PoseResult>()
-        .enable_safe_overflow(true)
-        .history_size(0)
-        .max_publishers(qos::RESULTS_MAX_PUBLISHERS)
-        .max_subscribers(qos::RESULTS_MAX_SUBSCRIBERS)
-        .subscriber_max_buffer_size(qos::RESULTS_SUBSCRIBER_BUFFER)
-        .subscriber_max_borrowed_samples(qos::RESULTS_SUBSCRIBER_BORROWED)
+        .publish_subscribe::<PoseResult>();
+    let pubsub = with_qos(pubsub, qos::RESULTS)
         .open_or_create()
         .map_err(transport("open results service"))?;
     Ok((pubsub, open_event(node, &name)?))
@@ -198,15 +238,8 @@ pub fn open_results(
 /// Opens (or creates) the stats service and its event service.
 pub fn open_stats(node: &Node<Ipc>, prefix: &str) -> Result<(StatsService, EventService)> {
     let name = service_name(&stats_service(prefix))?;
-    let pubsub = node
-        .service_builder(&name)
-        .publish_subscribe::<Stats>()
-        .enable_safe_overflow(true)
-        .history_size(0)
-        .max_publishers(qos::STATS_MAX_PUBLISHERS)
-        .max_subscribers(qos::STATS_MAX_SUBSCRIBERS)
-        .subscriber_max_buffer_size(qos::STATS_SUBSCRIBER_BUFFER)
-        .subscriber_max_borrowed_samples(2)
+    let pubsub = node.service_builder(&name).publish_subscribe::<Stats>();
+    let pubsub = with_qos(pubsub, qos::STATS)
         .open_or_create()
         .map_err(transport("open stats service"))?;
     Ok((pubsub, open_event(node, &name)?))

@@ -159,6 +159,21 @@ pub struct Overrides {
     /// Stream ids, comma separated (e.g. 0,1).
     #[arg(long, value_name = "IDS", value_delimiter = ',')]
     pub streams: Option<Vec<u32>>,
+    /// How the service runs the cascade.
+    #[command(flatten)]
+    pub tuning: Tuning,
+    /// Stats interval, ms.
+    #[arg(long, value_name = "MS")]
+    pub stats_interval_ms: Option<u64>,
+    /// Exit after this many seconds.
+    #[arg(long, value_name = "S")]
+    pub run_seconds: Option<f64>,
+}
+
+/// The overrides of how the service runs the cascade: the options `kinehand demo` and
+/// `kinehand bench` pass through to the service they start ([`Tuning::to_args`]).
+#[derive(Debug, Clone, Default, PartialEq, clap::Args)]
+pub struct Tuning {
     /// Inference worker threads.
     #[arg(long, value_name = "N")]
     pub workers: Option<usize>,
@@ -168,7 +183,7 @@ pub struct Overrides {
     /// Batch window, µs.
     #[arg(long, value_name = "US")]
     pub batch_window_us: Option<u64>,
-    /// Latency budget, ms.
+    /// Latency budget, ms (older frames are answered `late`).
     #[arg(long, value_name = "MS")]
     pub latency_budget_ms: Option<f64>,
     /// cpu or cuda.
@@ -180,12 +195,38 @@ pub struct Overrides {
     /// Busy-poll instead of event waits (`--spin`, or `--spin false`).
     #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
     pub spin: Option<bool>,
-    /// Stats interval, ms.
-    #[arg(long, value_name = "MS")]
-    pub stats_interval_ms: Option<u64>,
-    /// Exit after this many seconds.
-    #[arg(long, value_name = "S")]
-    pub run_seconds: Option<f64>,
+}
+
+impl Tuning {
+    /// Whether no override is set.
+    pub fn is_empty(&self) -> bool {
+        *self == Tuning::default()
+    }
+
+    /// The `kinehand-service` flags that set these overrides.
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        let mut push = |flag: &str, v: Option<String>| {
+            if let Some(v) = v {
+                a.push(flag.to_owned());
+                a.push(v);
+            }
+        };
+        push("--workers", self.workers.map(|v| v.to_string()));
+        push("--max-batch", self.max_batch.map(|v| v.to_string()));
+        push(
+            "--batch-window-us",
+            self.batch_window_us.map(|v| v.to_string()),
+        );
+        push(
+            "--latency-budget-ms",
+            self.latency_budget_ms.map(|v| v.to_string()),
+        );
+        push("--device", self.device.map(|v| v.to_string()));
+        push("--torch-threads", self.torch_threads.map(|v| v.to_string()));
+        push("--spin", self.spin.map(|v| v.to_string()));
+        a
+    }
 }
 
 /// The command line of `kinehand-service`.
@@ -258,13 +299,13 @@ impl Config {
         set(&mut self.model_dir, &o.model_dir);
         set(&mut self.prefix, &o.prefix);
         set(&mut self.streams, &o.streams);
-        set(&mut self.workers, &o.workers);
-        set(&mut self.max_batch, &o.max_batch);
-        set(&mut self.batch_window_us, &o.batch_window_us);
-        set(&mut self.latency_budget_ms, &o.latency_budget_ms);
-        set(&mut self.device, &o.device);
-        set(&mut self.torch_threads, &o.torch_threads);
-        set(&mut self.spin, &o.spin);
+        set(&mut self.workers, &o.tuning.workers);
+        set(&mut self.max_batch, &o.tuning.max_batch);
+        set(&mut self.batch_window_us, &o.tuning.batch_window_us);
+        set(&mut self.latency_budget_ms, &o.tuning.latency_budget_ms);
+        set(&mut self.device, &o.tuning.device);
+        set(&mut self.torch_threads, &o.tuning.torch_threads);
+        set(&mut self.spin, &o.tuning.spin);
         set(&mut self.stats_interval_ms, &o.stats_interval_ms);
         if o.run_seconds.is_some() {
             self.run_seconds = o.run_seconds;
@@ -536,5 +577,31 @@ mod tests {
             .unwrap_err();
         assert!(e.to_string().contains("/nonexistent/k.toml"), "{e}");
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn tuning_flags_parse_back_to_the_same_overrides() {
+        assert!(Tuning::default().to_args().is_empty());
+        assert!(Tuning::default().is_empty());
+        let t = Tuning {
+            workers: Some(3),
+            max_batch: Some(7),
+            batch_window_us: Some(1500),
+            latency_budget_ms: Some(12.5),
+            device: Some(Device::Cuda),
+            torch_threads: Some(2),
+            spin: Some(false),
+        };
+        assert!(!t.is_empty());
+        let args = t.to_args();
+        let flags: Vec<&str> = args.iter().map(String::as_str).collect();
+        assert_eq!(parse_cli(&flags).overrides.tuning, t);
+        // A set spin is written with its value, so `--spin false` survives the trip.
+        let one = Tuning {
+            spin: Some(true),
+            ..Tuning::default()
+        };
+        assert_eq!(one.to_args(), ["--spin", "true"]);
+        assert_eq!(parse_cli(&["--spin", "true"]).overrides.tuning, one);
     }
 }

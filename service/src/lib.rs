@@ -58,7 +58,7 @@ use kinehand_estimator::{Estimate, Estimator, EstimatorOptions, INPUT_LEN};
 use kinehand_proto::{monotonic_ns, REASON_TEXT_LEN};
 use tracing::{info, warn};
 
-pub use config::{Cli, Config, ConfigError, Device, Overrides};
+pub use config::{Cli, Config, ConfigError, Device, Overrides, Tuning};
 pub use stats::Summary;
 
 /// What can stop the service from starting or running.

@@ -229,6 +229,10 @@ class Trainer:
                 self.state["step"] = 0
                 continue
             net = self.network(phase)
+            if self.args.net == "resnet" and phase == "param":
+                # oneDNN's NHWC kernels: a ResNet step at batch 32 on one core took 338 ms
+                # instead of 478 ms; the export goes back to the default layout
+                net.to(memory_format=torch.channels_last)
             self.model.eval()
             net.train()
             for p in self.model.parameters():
@@ -294,6 +298,7 @@ class Trainer:
     def export(self) -> None:
         from .export import export_cascade
 
+        self.model.to(memory_format=torch.contiguous_format)
         args = self.args
         name = variant_name(args.kind, args.net, args.stages)
         training = {

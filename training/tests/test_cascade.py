@@ -241,6 +241,15 @@ def test_a_short_training_run_lowers_the_loss_and_exports(tmp_path):
     assert (tmp_path / "run" / "cascade.pt").stat().st_size > 0
 
 
+def test_a_resnet_run_trains_and_exports_the_same_outputs(tmp_path):
+    write_shards(tmp_path / "d", 16)
+    log = run(tmp_path, "run", "param=10", ["--net", "resnet"])
+    assert log[-1]["step"] == 10
+    manifest = json.loads((tmp_path / "run" / "manifest.json").read_text())
+    assert manifest["variant"] == {"kind": "variable", "net": "resnet", "stages": []}
+    assert manifest["export"]["eager_vs_exported_max_abs"] < 1e-4
+
+
 def test_a_rerun_resumes_from_the_checkpoint_and_ends_where_a_straight_run_ends(tmp_path):
     write_shards(tmp_path / "d", 32)
     run(tmp_path, "straight", "param=30")

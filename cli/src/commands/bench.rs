@@ -184,16 +184,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
         "--warmup-seconds must be 0 or more"
     );
     ensure!(args.in_flight >= 1, "--in-flight must be at least 1");
-    let s = &args.service;
-    let service_options_given = s.workers.is_some()
-        || s.max_batch.is_some()
-        || s.batch_window_us.is_some()
-        || s.latency_budget_ms.is_some()
-        || s.torch_threads.is_some()
-        || s.spin
-        || s.service_config.is_some()
-        || s.service_bin.is_some();
-    if args.attach && service_options_given {
+    if args.attach && args.service.is_set() {
         bail!("service options (--workers, --max-batch, …) configure the service bench starts; with --attach the running service keeps its own");
     }
     let stop = stop_on_signals()?;

@@ -16,25 +16,10 @@ use std::time::{Duration, Instant};
 /// Options passed through to `kinehand-service` (unset: the service's defaults).
 #[derive(Args, Clone, Default)]
 pub struct ServiceArgs {
-    /// Service: inference worker threads.
-    #[arg(long, value_name = "N")]
-    pub workers: Option<usize>,
-    /// Service: largest inference batch.
-    #[arg(long, value_name = "N")]
-    pub max_batch: Option<usize>,
-    /// Service: batch window, µs.
-    #[arg(long, value_name = "US")]
-    pub batch_window_us: Option<u64>,
-    /// Service: latency budget, ms (older frames are answered `late`).
-    #[arg(long, value_name = "MS")]
-    pub latency_budget_ms: Option<f64>,
-    /// Service: libtorch threads per worker.
-    #[arg(long, value_name = "N")]
-    pub torch_threads: Option<usize>,
-    /// Service: busy-poll for frames instead of sleeping on events.
-    #[arg(long)]
-    pub spin: bool,
-    /// Service: a TOML config file (the options above override it).
+    /// The service's own tuning flags, under the same names.
+    #[command(flatten, next_help_heading = "Service options")]
+    pub tuning: kinehand_service::Tuning,
+    /// A TOML config file for the service (the options above override it).
     #[arg(long, value_name = "FILE")]
     pub service_config: Option<PathBuf>,
     /// A `kinehand-service` binary to run (default: this executable, started as
@@ -44,28 +29,13 @@ pub struct ServiceArgs {
 }
 
 impl ServiceArgs {
+    /// Whether any option was given.
+    pub fn is_set(&self) -> bool {
+        !self.tuning.is_empty() || self.service_config.is_some() || self.service_bin.is_some()
+    }
+
     fn to_args(&self) -> Vec<OsString> {
-        let mut a: Vec<OsString> = Vec::new();
-        let mut push = |flag: &str, v: Option<String>| {
-            if let Some(v) = v {
-                a.push(flag.into());
-                a.push(v.into());
-            }
-        };
-        push("--workers", self.workers.map(|v| v.to_string()));
-        push("--max-batch", self.max_batch.map(|v| v.to_string()));
-        push(
-            "--batch-window-us",
-            self.batch_window_us.map(|v| v.to_string()),
-        );
-        push(
-            "--latency-budget-ms",
-            self.latency_budget_ms.map(|v| v.to_string()),
-        );
-        push("--torch-threads", self.torch_threads.map(|v| v.to_string()));
-        if self.spin {
-            a.push("--spin".into());
-        }
+        let mut a: Vec<OsString> = self.tuning.to_args().into_iter().map(Into::into).collect();
         if let Some(c) = &self.service_config {
             a.push("--config".into());
             a.push(c.clone().into());
