@@ -8,6 +8,9 @@
 //!   [`Consumer`] wakes and copies it out.
 //! - `iceoryx2, fill in place`: the same, the camera writing into the loan ([`Producer::loan`],
 //!   which zeroes it, plus one pixel), so no frame copy of ours.
+//! - `iceoryx2, fill in place, busy-poll`: the same, but the responder and the consumer spin
+//!   on `try_receive` / `try_next` instead of sleeping on the events (the service's `--spin`),
+//!   so no thread wake-up is on the path; two cores stay busy while it runs.
 //! - `unix socket`: write the header's bytes and the pixels, the responder reads them all
 //!   and writes back the result's bytes, read in full.
 //!
@@ -17,7 +20,7 @@ use std::io::{Read, Write};
 use std::os::unix::net::{UnixListener, UnixStream};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use criterion::{criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use kinehand_client::prelude::*;
@@ -32,14 +35,35 @@ fn source(w: u32, h: u32) -> Vec<u16> {
     vec![900; (w * h) as usize]
 }
 
+/// How the iceoryx2 readers wait for the next sample.
+#[derive(Clone, Copy, PartialEq)]
+enum Wait {
+    /// Sleep on the event service until notified.
+    Events,
+    /// Poll without sleeping.
+    Spin,
+}
+
 /// The iceoryx2 responder: answers every frame with one result until `stop`.
-fn iceoryx2_responder(prefix: String, stop: Arc<AtomicBool>, ready: std::sync::mpsc::Sender<()>) {
+fn iceoryx2_responder(
+    prefix: String,
+    wait: Wait,
+    stop: Arc<AtomicBool>,
+    ready: std::sync::mpsc::Sender<()>,
+) {
     let node = transport::node("bench-responder").expect("node");
     let frames = FrameReceiver::new(&node, &prefix, 0).expect("frames receiver");
     let results = ResultSender::new(&node, &prefix, 0).expect("results sender");
     ready.send(()).expect("bench thread");
     while !stop.load(Ordering::Relaxed) {
-        let Some(frame) = frames.receive(Duration::from_millis(50)).expect("receive") else {
+        let frame = match wait {
+            Wait::Events => frames.receive(Duration::from_millis(50)),
+            Wait::Spin => frames.try_receive(),
+        };
+        let Some(frame) = frame.expect("receive") else {
+            if wait == Wait::Spin {
+                std::hint::spin_loop();
+            }
             continue;
         };
         let header = *frame.user_header();
@@ -51,13 +75,30 @@ fn iceoryx2_responder(prefix: String, stop: Arc<AtomicBool>, ready: std::sync::m
     }
 }
 
-fn iceoryx2_round_trip(c: &mut Criterion, sizes: &[(u32, u32)]) {
+/// The next result: slept for on the event, or polled for until [`WAIT`].
+fn next_result(consumer: &Consumer, wait: Wait) -> PoseResult {
+    match wait {
+        Wait::Events => consumer.next(WAIT).expect("receive").expect("a reply"),
+        Wait::Spin => {
+            let start = Instant::now();
+            loop {
+                if let Some(r) = consumer.try_next().expect("receive") {
+                    return r;
+                }
+                assert!(start.elapsed() < WAIT, "a reply");
+                std::hint::spin_loop();
+            }
+        }
+    }
+}
+
+fn iceoryx2_round_trip(c: &mut Criterion, sizes: &[(u32, u32)], wait: Wait) {
     let prefix = unique_prefix("bench-transport");
     let stop = Arc::new(AtomicBool::new(false));
     let (ready_tx, ready) = std::sync::mpsc::channel();
     let responder = {
         let (prefix, stop) = (prefix.clone(), Arc::clone(&stop));
-        std::thread::spawn(move || iceoryx2_responder(prefix, stop, ready_tx))
+        std::thread::spawn(move || iceoryx2_responder(prefix, wait, stop, ready_tx))
     };
     ready.recv_timeout(WAIT).expect("responder ready");
     let consumer = Consumer::new(&prefix, 0).expect("consumer");
@@ -67,7 +108,7 @@ fn iceoryx2_round_trip(c: &mut Criterion, sizes: &[(u32, u32)]) {
 
     let answer = |producer: &mut Producer, loan: FrameLoan| {
         let sequence = producer.send(loan).expect("send");
-        let r = consumer.next(WAIT).expect("receive").expect("a reply");
+        let r = next_result(&consumer, wait);
         assert_eq!(r.sequence, sequence, "one reply per frame, in order");
         r
     };
@@ -76,13 +117,19 @@ fn iceoryx2_round_trip(c: &mut Criterion, sizes: &[(u32, u32)]) {
         let frame = source(w, h);
         let label = format!("{w}x{h}");
         g.throughput(Throughput::Bytes((HEADER_LEN + 2 * frame.len()) as u64));
-        g.bench_function(BenchmarkId::new("iceoryx2, copy frame in", &label), |b| {
-            b.iter(|| {
-                let loan = producer.loan_copy(w, h, &frame).expect("loan");
-                answer(&mut producer, loan)
-            })
-        });
-        g.bench_function(BenchmarkId::new("iceoryx2, fill in place", &label), |b| {
+        if wait == Wait::Events {
+            g.bench_function(BenchmarkId::new("iceoryx2, copy frame in", &label), |b| {
+                b.iter(|| {
+                    let loan = producer.loan_copy(w, h, &frame).expect("loan");
+                    answer(&mut producer, loan)
+                })
+            });
+        }
+        let name = match wait {
+            Wait::Events => "iceoryx2, fill in place",
+            Wait::Spin => "iceoryx2, fill in place, busy-poll",
+        };
+        g.bench_function(BenchmarkId::new(name, &label), |b| {
             b.iter(|| {
                 let mut loan = producer.loan(w, h).expect("loan");
                 loan.pixels_mut()[(w * h / 2) as usize] = 650;
@@ -154,7 +201,8 @@ fn transport(c: &mut Criterion) {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     // The full frame, and a small one for the fixed cost per message.
     let sizes = [(64, 48), (640, 480)];
-    iceoryx2_round_trip(c, &sizes);
+    iceoryx2_round_trip(c, &sizes, Wait::Events);
+    iceoryx2_round_trip(c, &sizes, Wait::Spin);
     socket_round_trip(c, &sizes);
 }
 
