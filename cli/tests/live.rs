@@ -4,12 +4,13 @@
 //! an assertion fails. The service is this package's `kinehand` binary started as
 //! `kinehand-service` (what `demo` and `bench` do too). Nothing here asserts a time or speed.
 
-use std::io::{BufRead, BufReader, Read};
 use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
-use std::sync::{mpsc, Mutex};
-use std::time::{Duration, Instant};
+use std::process::Command;
+use std::sync::Mutex;
+use std::time::Duration;
+
+use kinehand_tests::process::{Finished, Proc};
 
 const KINEHAND: &str = env!("CARGO_BIN_EXE_kinehand");
 /// Generous: debug builds, two cores, maybe a training run beside the tests.
@@ -31,104 +32,24 @@ fn prefix(tag: &str) -> String {
     kinehand_proto::unique_prefix(tag)
 }
 
-/// A child process killed (and reaped) when dropped, so a failing test leaves none behind.
-struct Guard {
-    child: Option<Child>,
-    name: String,
-}
-
-impl Guard {
-    fn spawn(name: &str, command: &mut Command) -> Guard {
-        let child = command
-            .stdin(Stdio::null())
-            .stdout(Stdio::piped())
-            .stderr(Stdio::piped())
-            .spawn()
-            .unwrap_or_else(|e| panic!("cannot start {name}: {e}"));
-        Guard {
-            child: Some(child),
-            name: name.into(),
-        }
-    }
-
-    fn child(&mut self) -> &mut Child {
-        self.child.as_mut().expect("running")
-    }
-
-    /// Waits up to `limit` for the exit; returns (success, stdout, stderr). Panics (after
-    /// killing it) when it runs longer.
-    fn finish(mut self, limit: Duration) -> (bool, String, String) {
-        let mut child = self.child.take().expect("running");
-        let out = read_all(child.stdout.take());
-        let err = read_all(child.stderr.take());
-        let start = Instant::now();
-        let status = loop {
-            if let Some(s) = child.try_wait().expect("try_wait") {
-                break s;
-            }
-            if start.elapsed() > limit {
-                let _ = child.kill();
-                let _ = child.wait();
-                panic!(
-                    "{} ran longer than {} s\nstdout:\n{}\nstderr:\n{}",
-                    self.name,
-                    limit.as_secs(),
-                    out.recv().unwrap_or_default(),
-                    err.recv().unwrap_or_default()
-                );
-            }
-            std::thread::sleep(Duration::from_millis(50));
-        };
-        (
-            status.success(),
-            out.recv().unwrap_or_default(),
-            err.recv().unwrap_or_default(),
-        )
-    }
-
-    /// SIGTERM and wait (the service drains and prints its summary).
-    fn terminate(mut self) -> (bool, String, String) {
-        let pid = rustix::process::Pid::from_child(self.child());
-        let _ = rustix::process::kill_process(pid, rustix::process::Signal::TERM);
-        self.finish(Duration::from_secs(60))
-    }
-}
-
-impl Drop for Guard {
-    fn drop(&mut self) {
-        if let Some(mut c) = self.child.take() {
-            let _ = c.kill();
-            let _ = c.wait();
-        }
-    }
-}
-
-fn read_all(pipe: Option<impl Read + Send + 'static>) -> mpsc::Receiver<String> {
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let mut s = String::new();
-        if let Some(mut p) = pipe {
-            let _ = p.read_to_string(&mut s);
-        }
-        let _ = tx.send(s);
-    });
-    rx
-}
-
 fn kinehand(args: &[&str]) -> Command {
     let mut c = Command::new(KINEHAND);
     c.args(args);
     c
 }
 
-/// Runs `kinehand ARGS` to the end within [`LIMIT`].
+/// Runs `kinehand ARGS` to the end within [`LIMIT`]: (success, stdout, stderr).
 fn run(args: &[&str]) -> (bool, String, String) {
-    Guard::spawn(&format!("kinehand {}", args.join(" ")), &mut kinehand(args)).finish(LIMIT)
+    let name = format!("kinehand {}", args.join(" "));
+    outcome(Proc::spawn(&name, kinehand(args)).finish(LIMIT))
 }
 
-/// The service on the default model under `prefix`, once it printed `ready`. Its stdout is
-/// left to the returned guard after that.
-fn start_service(prefix: &str) -> Guard {
+fn outcome(f: Finished) -> (bool, String, String) {
+    (f.status.success(), f.stdout, f.stderr)
+}
+
+/// The service on the default model under `prefix`, once it printed `ready`.
+fn start_service(prefix: &str) -> Proc {
     let mut command = Command::new(KINEHAND);
     command.arg0("kinehand-service").args([
         "--model-dir",
@@ -136,29 +57,14 @@ fn start_service(prefix: &str) -> Guard {
         "--prefix",
         prefix,
     ]);
-    let mut guard = Guard::spawn("kinehand-service", &mut command);
-    let stdout = guard.child().stdout.take().expect("piped");
-    let (tx, rx) = mpsc::channel();
-    std::thread::spawn(move || {
-        let mut lines = BufReader::new(stdout).lines();
-        for line in lines.by_ref().map_while(Result::ok) {
-            if line.trim() == "ready" {
-                let _ = tx.send(());
-                break;
-            }
-        }
-        // Keep reading so the service never blocks on a full pipe.
-        for _ in lines {}
-    });
-    if rx.recv_timeout(LIMIT).is_err() {
-        let err = read_all(guard.child().stderr.take());
-        drop(guard);
-        panic!(
-            "the service was not ready:\n{}",
-            err.recv_timeout(Duration::from_secs(5)).unwrap_or_default()
-        );
-    }
-    guard
+    let mut service = Proc::spawn("kinehand-service", command);
+    service.expect("ready", LIMIT);
+    service
+}
+
+/// SIGTERM to the service; it drains and prints its summary.
+fn stop(service: Proc) -> (bool, String, String) {
+    outcome(service.terminate(Duration::from_secs(60)))
 }
 
 fn number_after(text: &str, key: &str) -> Option<f64> {
@@ -284,9 +190,9 @@ fn watch_sees_the_results_of_a_synthetic_camera_with_their_ground_truth_error() 
     let _serial = serial();
     let p = prefix("watch");
     let service = start_service(&p);
-    let watch = Guard::spawn(
+    let watch = Proc::spawn(
         "kinehand watch",
-        &mut kinehand(&["watch", "--prefix", &p, "--seconds", "5"]),
+        kinehand(&["watch", "--prefix", &p, "--seconds", "5"]),
     );
     std::thread::sleep(Duration::from_millis(500));
     let (ok, out, err) = run(&[
@@ -304,7 +210,7 @@ fn watch_sees_the_results_of_a_synthetic_camera_with_their_ground_truth_error() 
     assert!(ok, "camera failed\nstdout:\n{out}\nstderr:\n{err}");
     let sent = number_after(&out, "sent ").unwrap_or_else(|| panic!("{out}"));
     assert!(sent > 0.0, "{out}");
-    let (ok, watched, err) = watch.finish(LIMIT);
+    let (ok, watched, err) = outcome(watch.finish(LIMIT));
     assert!(ok, "watch failed\nstdout:\n{watched}\nstderr:\n{err}");
     assert!(watched.contains("results/s"), "{watched}");
     assert!(
@@ -317,7 +223,7 @@ fn watch_sees_the_results_of_a_synthetic_camera_with_their_ground_truth_error() 
         watched.contains("mean joint error vs ground truth: "),
         "{watched}"
     );
-    let (ok, _, err) = service.terminate();
+    let (ok, _, err) = stop(service);
     assert!(ok, "the service did not stop cleanly:\n{err}");
 }
 
@@ -332,9 +238,9 @@ fn replay_sends_nyu_frames_with_their_labels_as_ground_truth() {
     let _serial = serial();
     let p = prefix("replay");
     let service = start_service(&p);
-    let watch = Guard::spawn(
+    let watch = Proc::spawn(
         "kinehand watch",
-        &mut kinehand(&["watch", "--prefix", &p, "--seconds", "4"]),
+        kinehand(&["watch", "--prefix", &p, "--seconds", "4"]),
     );
     std::thread::sleep(Duration::from_millis(500));
     // The shared folder holds the image of frame 0 only: 1 and 2 are skipped and counted.
@@ -359,11 +265,11 @@ fn replay_sends_nyu_frames_with_their_labels_as_ground_truth() {
     assert!(out.contains("replay: 1 nyu frames of 0..3"), "{out}");
     assert!(out.contains("skipped 2 without an image"), "{out}");
     assert!(out.contains("ground truth: the hand model fitted"), "{out}");
-    let (ok, watched, err) = watch.finish(LIMIT);
+    let (ok, watched, err) = outcome(watch.finish(LIMIT));
     assert!(ok, "watch failed\nstdout:\n{watched}\nstderr:\n{err}");
     let results = number_after(&watched, "summary: ").unwrap_or_else(|| panic!("{watched}"));
     assert!(results > 0.0, "{watched}");
-    let (ok, _, err) = service.terminate();
+    let (ok, _, err) = stop(service);
     assert!(ok, "the service did not stop cleanly:\n{err}");
 }
 
