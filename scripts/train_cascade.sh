@@ -1,5 +1,6 @@
 #!/usr/bin/env bash
-# Train one cascade variant on the synthetic training set, then evaluate it.
+# Train and export one cascade variant on the synthetic training set (evaluate it with
+# `kinehand eval`).
 #   scripts/train_cascade.sh NAME --kind K --stages S [--from RUN] [more train.py options]
 # Runs land in target/models/NAME (checkpoint, log, export); rerunning resumes.
 set -euo pipefail

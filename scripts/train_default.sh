@@ -3,7 +3,7 @@
 # evaluation, and the files copied beside each other. Every step resumes or is skipped when
 # its output exists, so an interrupted run goes on where it stopped.
 #
-#   scripts/train_default.sh            # about 1 h on the 2-core dev machine
+#   scripts/train_default.sh            # about 1.5 h on the 2-core dev machine (90 min of training)
 #
 # Data: five training subjects (seed 1, frame seed 0, 8000 frames each, with background);
 # test: the same five subjects with frame seed 1 (400 each: seen) and five unseen subjects

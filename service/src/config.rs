@@ -21,7 +21,7 @@
 //! best of those measured with `kinehand bench` on the project's 2-core machine (800 FPS
 //! sustained; docs/PERFORMANCE.md): two workers of one libtorch thread keep both cores busy,
 //! and batches of up to 12 frames gathered for up to 4 ms spread the cascade's fixed cost per
-//! call (about 3–4 ms) while the latency stays near the budget.
+//! call (about 3 ms) while the latency stays near the budget.
 
 use std::path::{Path, PathBuf};
 use std::time::Duration;
