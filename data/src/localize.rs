@@ -26,6 +26,8 @@ pub enum LocalizeError {
     EmptyFrame,
     #[error("the joints or hint are not finite or behind the camera")]
     BadInput,
+    #[error("the frame is empty ({width}x{height})")]
+    ZeroSize { width: usize, height: usize },
 }
 
 pub type Result<T> = std::result::Result<T, LocalizeError>;
@@ -74,7 +76,10 @@ pub struct Localizer {
     histogram: Vec<u32>,
     mask: Vec<u8>,
     stack: Vec<u32>,
+    seeds: Vec<u32>,
+    /// The region being flooded and the largest one so far (swapped, never reallocated).
     points: Vec<Vector3<f64>>,
+    best: Vec<Vector3<f64>>,
 }
 
 impl Localizer {
@@ -149,6 +154,12 @@ impl Localizer {
         depth_range: Option<(f64, f64)>,
     ) -> Result<Vector3<f64>> {
         let (w, h) = (frame.width(), frame.height());
+        if w == 0 || h == 0 {
+            return Err(LocalizeError::ZeroSize {
+                width: w,
+                height: h,
+            });
+        }
         let clip = |x: f64, n: usize| x.round().clamp(0.0, n as f64 - 1.0) as usize;
         let (u0, u1, v0, v1) = (clip(b.u0, w), clip(b.u1, w), clip(b.v0, h), clip(b.v1, h));
         // A histogram of the raw depths in the box: walking its bins in order is walking the
@@ -218,6 +229,12 @@ impl Localizer {
     /// Automatic: the hand as the closest object.
     pub fn automatic(&mut self, frame: &DepthFrame) -> Result<Vector3<f64>> {
         let (w, h) = (frame.width(), frame.height());
+        if w == 0 || h == 0 {
+            return Err(LocalizeError::ZeroSize {
+                width: w,
+                height: h,
+            });
+        }
         let unit = frame.depth_unit_mm;
         // The nearest depth with support: the smallest raw value d with `min_support_px`
         // pixels in [d, d + 10 mm], from a histogram of the raw values (no sort).
@@ -234,13 +251,14 @@ impl Localizer {
             return Err(LocalizeError::EmptyFrame);
         }
         let need = self.config.min_support_px.min(valid) as u32;
-        let window = ((10.0 / unit).round() as usize).max(1);
+        // At most the whole histogram, whatever the unit (a tiny unit would overflow the sum).
+        let window = ((10.0 / unit).round().min(65536.0) as usize).max(1);
         let first = self
             .histogram
             .iter()
             .position(|&c| c > 0)
             .expect("valid > 0");
-        let mut in_window: u32 = self.histogram[first..(first + window).min(1 << 16)]
+        let mut in_window: u32 = self.histogram[first..first.saturating_add(window).min(1 << 16)]
             .iter()
             .sum();
         let mut d = first;
@@ -264,7 +282,7 @@ impl Localizer {
         // depth (all seeds, so a noisy hand stays one region).
         self.mask.clear();
         self.mask.resize(w * h, 0);
-        self.stack.clear();
+        self.seeds.clear();
         for (i, &p) in frame.pixels.iter().enumerate() {
             if p != 0 {
                 let d = f64::from(p) * unit;
@@ -272,14 +290,16 @@ impl Localizer {
                     self.mask[i] = 1;
                     if d <= near + 10.0 {
                         self.mask[i] = 2;
-                        self.stack.push(i as u32);
+                        self.seeds.push(i as u32);
                     }
                 }
             }
         }
-        // Keep the largest seeded component: flood from each seed not yet visited.
-        let mut best_points: Vec<Vector3<f64>> = Vec::new();
-        let seeds = std::mem::take(&mut self.stack);
+        // Keep the largest seeded component: flood from each seed not yet visited. The
+        // buffers are moved out and back (with their capacity), not reallocated.
+        let mut best_points = std::mem::take(&mut self.best);
+        best_points.clear();
+        let seeds = std::mem::take(&mut self.seeds);
         let k = frame.intrinsics;
         for &seed in &seeds {
             if self.mask[seed as usize] == 3 {
@@ -317,8 +337,9 @@ impl Localizer {
                 std::mem::swap(&mut best_points, &mut self.points);
             }
         }
-        self.stack = seeds;
+        self.seeds = seeds;
         if best_points.is_empty() {
+            self.best = best_points;
             return Err(LocalizeError::EmptyFrame);
         }
         // Centre: start at the region's nearest part and move to the mean of the region's points
@@ -345,7 +366,7 @@ impl Localizer {
                 break;
             }
         }
-        self.points = best_points;
+        self.best = best_points;
         Ok(c)
     }
 }
@@ -443,5 +464,64 @@ mod tests {
             Localizer::default().automatic(&DepthFrame::empty(Intrinsics::ICVL, 1.0)),
             Err(LocalizeError::EmptyFrame)
         );
+    }
+
+    #[test]
+    fn an_empty_image_is_an_error_not_a_panic() {
+        let k = Intrinsics {
+            width: 0,
+            height: 0,
+            ..Intrinsics::ICVL
+        };
+        let f = DepthFrame::empty(k, 1.0);
+        let zero = Err(LocalizeError::ZeroSize {
+            width: 0,
+            height: 0,
+        });
+        let mut loc = Localizer::default();
+        assert_eq!(loc.automatic(&f), zero);
+        let b = PixelBox {
+            u0: 0.0,
+            v0: 0.0,
+            u1: 10.0,
+            v1: 10.0,
+        };
+        assert_eq!(loc.centre_from_box(&f, &b), zero);
+    }
+
+    #[test]
+    fn a_tiny_depth_unit_does_not_overflow_the_support_window() {
+        let mut f = hand_and_wall();
+        f.depth_unit_mm = 1e-20;
+        // Every depth is then within nanometres of the camera: one region, a finite centre.
+        let c = Localizer::default().automatic(&f).unwrap();
+        assert!(c.iter().all(|x| x.is_finite()), "{c:?}");
+    }
+
+    #[test]
+    fn automatic_keeps_its_buffers_between_frames() {
+        let f = hand_and_wall();
+        let mut loc = Localizer::default();
+        // Two frames to warm up: the flood and best-region buffers swap, so each grows once.
+        let first = loc.automatic(&f).unwrap();
+        assert_eq!(loc.automatic(&f).unwrap(), first);
+        let buffers = |l: &Localizer| {
+            let mut regions = [
+                (l.points.as_ptr() as usize, l.points.capacity()),
+                (l.best.as_ptr() as usize, l.best.capacity()),
+            ];
+            regions.sort();
+            (
+                (l.stack.as_ptr() as usize, l.stack.capacity()),
+                (l.seeds.as_ptr() as usize, l.seeds.capacity()),
+                regions,
+            )
+        };
+        let warm = buffers(&loc);
+        assert!(warm.1 .1 > 0 && warm.2.iter().all(|r| r.1 > 0), "{warm:?}");
+        for _ in 0..3 {
+            assert_eq!(loc.automatic(&f).unwrap(), first);
+            assert_eq!(buffers(&loc), warm, "a buffer grew or was replaced");
+        }
     }
 }

@@ -26,6 +26,8 @@ pub enum PreprocessError {
     },
     #[error("the cube around the hand centre holds no depth measurement")]
     EmptyCube,
+    #[error("the frame is empty ({width}x{height})")]
+    ZeroSize { width: usize, height: usize },
 }
 
 pub type Result<T> = std::result::Result<T, PreprocessError>;
@@ -163,6 +165,12 @@ impl Preprocessor {
     /// Pre-process `frame` around `com_mm` into `out` (its buffer is reused).
     pub fn run(&mut self, frame: &DepthFrame, com_mm: &Vector3<f64>, out: &mut Crop) -> Result<()> {
         let (w, h) = (frame.width(), frame.height());
+        if w == 0 || h == 0 {
+            return Err(PreprocessError::ZeroSize {
+                width: w,
+                height: h,
+            });
+        }
         if frame.pixels.len() != w * h {
             return Err(PreprocessError::FrameSize {
                 width: w,
@@ -252,7 +260,8 @@ impl Preprocessor {
                     }
                     let d = f64::from(raw) * unit;
                     let c = (self.ray_x[du] + row_dir) * d - r_com;
-                    if c.x.abs() >= half || c.y.abs() >= half || c.z.abs() >= half {
+                    // Written as "not inside" so that a NaN point is outside.
+                    if !(c.x.abs() < half && c.y.abs() < half && c.z.abs() < half) {
                         continue;
                     }
                     // A camera pixel may cover several grid cells (far or low-resolution sensors):
@@ -262,8 +271,9 @@ impl Preprocessor {
                     let gy = (c.y + half) * ps_inv;
                     let z = c.z as f32;
                     if footprint <= 1.0 {
-                        let i = gx as usize;
-                        let j = gy as usize;
+                        // A point a rounding error below `half` may land on `n`.
+                        let i = (gx as usize).min(n - 1);
+                        let j = (gy as usize).min(n - 1);
                         let cell = &mut self.zbuf[j * n + i];
                         if z < *cell {
                             *cell = z;
@@ -541,6 +551,22 @@ mod tests {
             pre.run(&f, &Vector3::new(0.0, 0.0, 500.0), &mut out),
             Err(PreprocessError::FrameSize { .. })
         ));
+        // An empty image (its pixel count matches) is an error, not a clamp panic.
+        let empty = DepthFrame::empty(
+            Intrinsics {
+                width: 0,
+                height: 0,
+                ..Intrinsics::NYU
+            },
+            1.0,
+        );
+        assert_eq!(
+            pre.run(&empty, &Vector3::new(0.0, 0.0, 500.0), &mut out),
+            Err(PreprocessError::ZeroSize {
+                width: 0,
+                height: 0
+            })
+        );
     }
 
     #[test]

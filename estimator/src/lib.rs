@@ -96,6 +96,12 @@ pub enum EstimatorError {
     Forward(#[from] tch::TchError),
     #[error("the model returned {0}")]
     BadOutput(String),
+    #[error("the model returned a non-finite {output} value ({value} at index {index})")]
+    NonFinite {
+        output: &'static str,
+        index: usize,
+        value: f32,
+    },
     #[error("{images} image values for {frames} frames (expected {INPUT_LEN} per frame)")]
     BatchShape { images: usize, frames: usize },
     #[error("batch of {frames} frames but {outputs} output slots")]
@@ -362,10 +368,11 @@ impl Estimator {
             buf.resize(numel, 0.0);
             tensor.f_copy_data(buf, numel)?;
             if let Some(k) = buf.iter().position(|v| !v.is_finite()) {
-                return Err(EstimatorError::BadOutput(format!(
-                    "a non-finite {name} value ({} at index {k})",
-                    buf[k]
-                )));
+                return Err(EstimatorError::NonFinite {
+                    output: name,
+                    index: k,
+                    value: buf[k],
+                });
             }
         }
         Ok(())

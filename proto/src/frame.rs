@@ -10,6 +10,15 @@ pub const MAX_HEIGHT: u32 = 4096;
 /// `MAX_WIDTH × MAX_HEIGHT`: the largest pixel payload a frame may carry (32 MiB of `u16`).
 pub const MAX_PIXELS: usize = (MAX_WIDTH as usize) * (MAX_HEIGHT as usize);
 
+/// Accepted depth units, mm per unit. Sensors use 0.1–1 mm; the bounds keep every depth the
+/// service derives from a `u16` finite and its histogram windows small.
+pub const DEPTH_UNIT_MM_RANGE: std::ops::RangeInclusive<f32> = 1e-3..=1e3;
+/// Accepted focal lengths, pixels (sensors: a few hundred to a few thousand).
+pub const FOCAL_PX_RANGE: std::ops::RangeInclusive<f64> = 1.0..=1e5;
+/// Largest accepted |cx|, |cy|, pixels: the principal point may lie off the image (a crop of a
+/// larger sensor), but not so far that the back-projection loses all precision.
+pub const MAX_PRINCIPAL_PX: f64 = 4.0 * MAX_WIDTH as f64;
+
 /// The kind of a [`HandHint`]; a `u32` newtype so unknown kinds from newer peers are data,
 /// not undefined behaviour.
 #[repr(C)]
@@ -247,7 +256,8 @@ pub enum BadFrameReason {
         /// Pixels in the payload.
         actual: usize,
     },
-    /// fx, fy not finite and positive, or cx, cy not finite.
+    /// fx, fy outside [`FOCAL_PX_RANGE`], or |cx|, |cy| not finite or above
+    /// [`MAX_PRINCIPAL_PX`].
     #[error("intrinsics fx={fx:.2e} fy={fy:.2e} cx={cx:.2e} cy={cy:.2e}")]
     BadIntrinsics {
         /// fx
@@ -259,13 +269,14 @@ pub enum BadFrameReason {
         /// cy
         cy: f32,
     },
-    /// Depth unit not finite and positive.
+    /// Depth unit outside [`DEPTH_UNIT_MM_RANGE`] (or not finite).
     #[error("bad depth unit {value:.3e} mm")]
     BadDepthUnit {
         /// The unit found.
         value: f32,
     },
-    /// Unknown kind, non-finite values, non-positive depth or empty box.
+    /// Unknown kind, non-finite values, non-positive depth, an empty box or a box that does
+    /// not overlap the image.
     #[error("bad hand hint (kind {kind})")]
     BadHint {
         /// The hint kind found.
@@ -336,8 +347,9 @@ impl FrameHeader {
                 actual: pixels_len,
             });
         }
-        let focal_ok = |f: f64| f.is_finite() && f > 0.0;
-        if !(focal_ok(self.fx) && focal_ok(self.fy) && self.cx.is_finite() && self.cy.is_finite()) {
+        let focal_ok = |f: f64| FOCAL_PX_RANGE.contains(&f);
+        let centre_ok = |c: f64| c.abs() <= MAX_PRINCIPAL_PX;
+        if !(focal_ok(self.fx) && focal_ok(self.fy) && centre_ok(self.cx) && centre_ok(self.cy)) {
             return Err(BadFrameReason::BadIntrinsics {
                 fx: self.fx as f32,
                 fy: self.fy as f32,
@@ -345,12 +357,20 @@ impl FrameHeader {
                 cy: self.cy as f32,
             });
         }
-        if !(self.depth_unit_mm.is_finite() && self.depth_unit_mm > 0.0) {
+        if !DEPTH_UNIT_MM_RANGE.contains(&self.depth_unit_mm) {
             return Err(BadFrameReason::BadDepthUnit {
                 value: self.depth_unit_mm,
             });
         }
-        self.hint.get()?;
+        if let Some(Hint::Box { u0, v0, u1, v1 }) = self.hint.get()? {
+            // A box beside the image would be clamped onto its edge and localize there.
+            let (w, h) = (width as f32, height as f32);
+            if u1 <= 0.0 || v1 <= 0.0 || u0 >= w || v0 >= h {
+                return Err(BadFrameReason::BadHint {
+                    kind: self.hint.kind.0,
+                });
+            }
+        }
         let gt = &self.ground_truth;
         let gt_ok = match gt.present {
             0 => true,

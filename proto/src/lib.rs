@@ -51,8 +51,8 @@ mod status;
 mod time;
 
 pub use frame::{
-    BadFrameReason, FrameHeader, GroundTruth, HandHint, Hint, HintKind, MAX_HEIGHT, MAX_PIXELS,
-    MAX_WIDTH,
+    BadFrameReason, FrameHeader, GroundTruth, HandHint, Hint, HintKind, DEPTH_UNIT_MM_RANGE,
+    FOCAL_PX_RANGE, MAX_HEIGHT, MAX_PIXELS, MAX_PRINCIPAL_PX, MAX_WIDTH,
 };
 pub use names::{frames_service, results_service, stats_service, unique_prefix, DEFAULT_PREFIX};
 pub use result::{PoseResult, StageTimings, REASON_TEXT_LEN};

@@ -71,7 +71,7 @@ fn length_must_be_width_times_height() {
 
 #[test]
 fn intrinsics_must_be_finite_and_focal_lengths_positive() {
-    let cases: [fn(&mut FrameHeader); 7] = [
+    let cases: [fn(&mut FrameHeader); 11] = [
         |h| h.fx = f64::NAN,
         |h| h.fy = f64::INFINITY,
         |h| h.fx = 0.0,
@@ -79,6 +79,11 @@ fn intrinsics_must_be_finite_and_focal_lengths_positive() {
         |h| h.cx = f64::NAN,
         |h| h.cy = f64::NEG_INFINITY,
         |h| h.set_intrinsics(0.0, 0.0, 0.0, 0.0),
+        // Finite but absurd: back-projection would divide by ~0 or lose all precision.
+        |h| h.fx = 1e-300,
+        |h| h.fy = 1e6,
+        |h| h.cx = 3e38,
+        |h| h.cy = -(MAX_PRINCIPAL_PX + 1.0),
     ];
     for set in cases {
         let mut h = good_header(4, 4);
@@ -96,13 +101,25 @@ fn intrinsics_must_be_finite_and_focal_lengths_positive() {
 
 #[test]
 fn depth_unit_must_be_finite_and_positive() {
-    for unit in [0.0, -1.0, f32::NAN, f32::INFINITY] {
+    // 1e-20 once made the automatic localizer's histogram window overflow.
+    for unit in [0.0, -1.0, f32::NAN, f32::INFINITY, 1e-20, 5e-4, 2e3] {
         let mut h = good_header(4, 4);
         h.depth_unit_mm = unit;
         assert_eq!(reason_of(&h, 16), Reason::BAD_DEPTH_UNIT, "unit {unit}");
     }
+    for unit in [
+        0.125,
+        1.0,
+        *DEPTH_UNIT_MM_RANGE.start(),
+        *DEPTH_UNIT_MM_RANGE.end(),
+    ] {
+        let mut h = good_header(4, 4);
+        h.depth_unit_mm = unit;
+        assert_eq!(h.validate(16), Ok(()), "unit {unit}");
+    }
+    // Off-image principal points of a crop are fine.
     let mut h = good_header(4, 4);
-    h.depth_unit_mm = 0.125;
+    h.cx = -MAX_PRINCIPAL_PX;
     assert_eq!(h.validate(16), Ok(()));
 }
 
@@ -114,9 +131,24 @@ fn hints_are_checked() {
         HandHint::bounding_box(10.0, 20.0, 110.0, 140.0),
     ];
     for hint in good {
-        let mut h = good_header(4, 4);
+        let mut h = good_header(640, 480);
         h.hint = hint;
-        assert_eq!(h.validate(16), Ok(()), "{hint:?}");
+        assert_eq!(h.validate(640 * 480), Ok(()), "{hint:?}");
+    }
+    // A box that only touches the image partly is fine; one beside it is not.
+    let partly = HandHint::bounding_box(-50.0, 400.0, 30.0, 600.0);
+    let beside = [
+        HandHint::bounding_box(5000.0, 20.0, 6000.0, 140.0),
+        HandHint::bounding_box(10.0, 480.0, 110.0, 600.0),
+        HandHint::bounding_box(-100.0, 20.0, 0.0, 140.0),
+        HandHint::bounding_box(10.0, -90.0, 110.0, -10.0),
+    ];
+    let mut h = good_header(640, 480);
+    h.hint = partly;
+    assert_eq!(h.validate(640 * 480), Ok(()));
+    for hint in beside {
+        h.hint = hint;
+        assert_eq!(reason_of(&h, 640 * 480), Reason::BAD_HINT, "{hint:?}");
     }
     let bad = [
         HandHint {

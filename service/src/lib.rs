@@ -372,9 +372,16 @@ impl ServiceHandle {
         self.stop.store(true, Ordering::SeqCst);
     }
 
-    /// Whether the receiver still runs (it ends on a stop request or a transport failure).
+    /// Whether every thread still runs. The receiver ends on a stop request or a transport
+    /// failure; a worker or the publisher only by a panic, and then the service must stop
+    /// (and `join` reports it) rather than take frames it can no longer answer.
     pub fn is_running(&self) -> bool {
-        self.receiver.as_ref().is_some_and(|r| !r.is_finished())
+        fn alive<T>(t: &Option<JoinHandle<T>>) -> bool {
+            t.as_ref().is_some_and(|t| !t.is_finished())
+        }
+        alive(&self.receiver)
+            && alive(&self.publisher)
+            && self.workers.iter().all(|w| !w.is_finished())
     }
 
     /// Frames received so far, all streams.

@@ -1,6 +1,8 @@
 //! The publisher thread: every answer — from the receiver (bad frames, a full queue) and from
-//! the workers — comes here; a reorder buffer per stream publishes them strictly in arrival
-//! order, stamping the published time. It keeps the latency histograms and status counts,
+//! the workers — comes here; a reorder buffer per stream publishes them in arrival order,
+//! stamping the published time. (One exception: a result so late that its turn was given up
+//! after the stall limit is published when it comes, out of order and as `late` without its
+//! pose, rather than dropped.) It keeps the latency histograms and status counts,
 //! publishes [`Stats`] every interval and logs one line, and returns the [`Summary`] at exit.
 
 use std::collections::VecDeque;
@@ -10,7 +12,7 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError};
 use kinehand_client::transport::{ResultSender, StatsSender};
-use kinehand_proto::{monotonic_ns, PoseResult, Stats, Status};
+use kinehand_proto::{monotonic_ns, PoseResult, Reason, Stats, Status};
 use tracing::{error, info, warn};
 
 use crate::stats::{Counts, Histograms, Summary};
@@ -35,24 +37,45 @@ pub(crate) struct Reorder {
     ring: VecDeque<Option<PoseResult>>,
     /// Since when the head has been missing while later results wait.
     stalled_since: Option<Instant>,
+    /// Arrival indices given up by [`Reorder::skip`] whose result has not come (rare: only a
+    /// batch slower than the stall limit leaves one here).
+    skipped: Vec<u64>,
+}
+
+/// What [`Reorder::insert`] did with a result.
+// Matched at once where it is returned; boxing the result would allocate.
+#[allow(clippy::large_enum_variant)]
+#[derive(Debug, PartialEq)]
+pub(crate) enum Filed {
+    /// Waits for its turn, or is next.
+    InOrder,
+    /// Its turn was skipped: publish it now, out of order, rather than lose it.
+    Late(PoseResult),
+    /// Its arrival index was already published or filed (a bug elsewhere): dropped.
+    Duplicate,
 }
 
 impl Reorder {
-    /// Files a result; `false` for an arrival index already published or filed (a bug
-    /// elsewhere; the result is dropped).
-    pub fn insert(&mut self, arrival: u64, result: PoseResult) -> bool {
+    /// Files a result.
+    pub fn insert(&mut self, arrival: u64, result: PoseResult) -> Filed {
         let Some(offset) = arrival.checked_sub(self.next) else {
-            return false;
+            return match self.skipped.iter().position(|&a| a == arrival) {
+                Some(i) => {
+                    self.skipped.swap_remove(i);
+                    Filed::Late(result)
+                }
+                None => Filed::Duplicate,
+            };
         };
         let offset = offset as usize;
         if self.ring.len() <= offset {
             self.ring.resize(offset + 1, None);
         }
         if self.ring[offset].is_some() {
-            return false;
+            return Filed::Duplicate;
         }
         self.ring[offset] = Some(result);
-        true
+        Filed::InOrder
     }
 
     /// The next result in order, if it is there.
@@ -74,7 +97,10 @@ impl Reorder {
 
     /// Gives up on the missing head (it will never come): the next result becomes the head.
     pub fn skip(&mut self) {
-        if self.ring.pop_front().is_some() {
+        if let Some(head) = self.ring.pop_front() {
+            if head.is_none() {
+                self.skipped.push(self.next);
+            }
             self.next += 1;
         }
         self.stalled_since = None;
@@ -202,35 +228,56 @@ impl PublisherThread {
             error!("an answer for unknown stream index {}", a.stream_idx);
             return;
         };
-        if !reorder.insert(a.arrival, a.result) {
-            error!(
+        match reorder.insert(a.arrival, a.result) {
+            Filed::InOrder => self.flush(st, a.stream_idx),
+            Filed::Late(mut r) => {
+                warn!(
+                    "stream {}: the result of sequence {} came after it was skipped; \
+                     publishing it out of order, as late",
+                    self.stream_ids[a.stream_idx], r.sequence
+                );
+                // Out of order and seconds old: answered, but without a pose, so that a
+                // consumer taking the newest result never jumps back to it.
+                if r.status == Status::OK {
+                    r.set_status(
+                        Status::LATE,
+                        Reason::OVER_BUDGET,
+                        "answered after the stall limit, out of order",
+                    );
+                }
+                self.publish(st, a.stream_idx, r);
+            }
+            Filed::Duplicate => error!(
                 "stream {}: a second answer for arrival {} (sequence {}) dropped",
                 self.stream_ids[a.stream_idx], a.arrival, a.result.sequence
-            );
-            return;
+            ),
         }
-        self.flush(st, a.stream_idx);
     }
 
     /// Publishes the stream's results that are next in order.
     fn flush(&self, st: &mut State, idx: usize) {
-        while let Some(mut r) = st.reorder[idx].pop() {
-            let now = monotonic_ns();
-            r.published_ns = now;
-            r.timings.total_ns = now.saturating_sub(r.received_ns);
-            if let Err(e) = self.senders[idx].send(&r) {
-                st.publish_errors += 1;
-                if st.publish_errors < 10 || st.publish_errors.is_power_of_two() {
-                    warn!(
-                        "stream {}: publishing a result failed ({} times): {e}",
-                        self.stream_ids[idx], st.publish_errors
-                    );
-                }
-            }
-            st.interval.record(&r);
-            st.cumulative.record(&r);
-            st.counts.count(&r);
+        while let Some(r) = st.reorder[idx].pop() {
+            self.publish(st, idx, r);
         }
+    }
+
+    /// Stamps, sends and counts one result.
+    fn publish(&self, st: &mut State, idx: usize, mut r: PoseResult) {
+        let now = monotonic_ns();
+        r.published_ns = now;
+        r.timings.total_ns = now.saturating_sub(r.received_ns);
+        if let Err(e) = self.senders[idx].send(&r) {
+            st.publish_errors += 1;
+            if st.publish_errors < 10 || st.publish_errors.is_power_of_two() {
+                warn!(
+                    "stream {}: publishing a result failed ({} times): {e}",
+                    self.stream_ids[idx], st.publish_errors
+                );
+            }
+        }
+        st.interval.record(&r);
+        st.cumulative.record(&r);
+        st.counts.count(&r);
     }
 
     fn publish_stats(&self, st: &State, elapsed: Duration) {
@@ -293,23 +340,27 @@ mod tests {
     #[test]
     fn reorder_publishes_in_arrival_order() {
         let mut r = Reorder::default();
-        assert!(r.insert(2, result(2)));
-        assert!(r.insert(1, result(1)));
+        assert_eq!(r.insert(2, result(2)), Filed::InOrder);
+        assert_eq!(r.insert(1, result(1)), Filed::InOrder);
         assert_eq!(r.pop(), None, "0 is missing");
         assert_eq!(r.waiting(), 2);
-        assert!(r.insert(0, result(0)));
+        assert_eq!(r.insert(0, result(0)), Filed::InOrder);
         let order: Vec<u64> = std::iter::from_fn(|| r.pop()).map(|r| r.sequence).collect();
         assert_eq!(order, vec![0, 1, 2]);
-        assert!(!r.insert(1, result(1)), "already published");
-        assert!(r.insert(3, result(3)));
-        assert!(!r.insert(3, result(3)), "already filed");
+        assert_eq!(
+            r.insert(1, result(1)),
+            Filed::Duplicate,
+            "already published"
+        );
+        assert_eq!(r.insert(3, result(3)), Filed::InOrder);
+        assert_eq!(r.insert(3, result(3)), Filed::Duplicate, "already filed");
         assert_eq!(r.pop().map(|r| r.sequence), Some(3));
     }
 
     #[test]
     fn a_missing_head_is_skipped_after_the_stall_limit() {
         let mut r = Reorder::default();
-        assert!(r.insert(1, result(1)));
+        assert_eq!(r.insert(1, result(1)), Filed::InOrder);
         let t0 = Instant::now();
         let limit = Duration::from_secs(1);
         assert!(!r.stalled(t0, limit));
@@ -318,5 +369,9 @@ mod tests {
         r.skip();
         assert_eq!(r.pop().map(|r| r.sequence), Some(1));
         assert!(!r.stalled(t0 + Duration::from_secs(5), limit));
+        // The skipped result still comes: it is published late, once, not dropped.
+        assert_eq!(r.insert(0, result(0)), Filed::Late(result(0)));
+        assert_eq!(r.insert(0, result(0)), Filed::Duplicate);
+        assert_eq!(r.insert(1, result(1)), Filed::Duplicate);
     }
 }

@@ -99,6 +99,16 @@ struct Buffers {
     frames: Vec<CubeFrame>,
     estimates: Vec<Estimate>,
     pending: Vec<Pending>,
+    /// Failed batches and panics so far: logged the first ten times, then at powers of two,
+    /// so a stream that keeps failing does not flood the log.
+    failures: u64,
+}
+
+impl Buffers {
+    fn log_this_failure(&mut self) -> bool {
+        self.failures += 1;
+        self.failures < 10 || self.failures.is_power_of_two()
+    }
 }
 
 impl Worker {
@@ -116,6 +126,7 @@ impl Worker {
             frames: Vec::with_capacity(self.max_batch),
             estimates: vec![Estimate::default(); self.max_batch],
             pending: Vec::with_capacity(self.max_batch),
+            failures: 0,
         };
         while self.collect(&mut b.batch) {
             self.process(&mut b);
@@ -205,22 +216,28 @@ impl Worker {
             Ok(Ok(())) => None,
             Ok(Err(e)) => {
                 let reason = match &e {
-                    EstimatorError::BadOutput(m) if m.contains("non-finite") => {
-                        Reason::NON_FINITE_OUTPUT
-                    }
+                    EstimatorError::NonFinite { .. } => Reason::NON_FINITE_OUTPUT,
                     _ => Reason::INFERENCE_FAILED,
                 };
                 let mut text = TextBuf::new();
                 let _ = write!(text, "{e}");
-                warn!(
-                    "worker {}: a batch of {n} failed: {}",
-                    self.id,
-                    crate::config::one_line(&e.to_string())
-                );
+                if b.log_this_failure() {
+                    warn!(
+                        "worker {}: a batch of {n} failed (failure {}): {}",
+                        self.id,
+                        b.failures,
+                        crate::config::one_line(&e.to_string())
+                    );
+                }
                 Some((reason, text))
             }
             Err(_) => {
-                error!("worker {}: the cascade panicked on a batch of {n}", self.id);
+                if b.log_this_failure() {
+                    error!(
+                        "worker {}: the cascade panicked on a batch of {n} (failure {})",
+                        self.id, b.failures
+                    );
+                }
                 let mut text = TextBuf::new();
                 let _ = write!(text, "the cascade panicked");
                 Some((Reason::INFERENCE_FAILED, text))
@@ -356,10 +373,13 @@ impl Worker {
             }
             Err(_) => {
                 // A bug in the geometry code; its buffers may be inconsistent now.
-                error!(
-                    "worker {}: pre-processing panicked on stream index {} sequence {}",
-                    self.id, job.stream_idx, job.header.sequence
-                );
+                if b.log_this_failure() {
+                    error!(
+                        "worker {}: pre-processing panicked on stream index {} sequence {} \
+                         (failure {})",
+                        self.id, job.stream_idx, job.header.sequence, b.failures
+                    );
+                }
                 b.localizer = Localizer::new(LocalizeConfig::default());
                 b.preprocessor = Preprocessor::new(CubeConfig::default());
                 r.set_status(
@@ -379,11 +399,12 @@ type Refusal = (Status, Reason, TextBuf);
 fn localize_refusal(e: &LocalizeError) -> Refusal {
     let mut text = TextBuf::new();
     let _ = write!(text, "{e}");
-    let reason = match e {
-        LocalizeError::EmptyFrame => Reason::NOTHING_IN_RANGE,
-        _ => Reason::TOO_FEW_POINTS,
-    };
-    (Status::NO_HAND, reason, text)
+    match e {
+        LocalizeError::EmptyFrame => (Status::NO_HAND, Reason::NOTHING_IN_RANGE, text),
+        // The receiver rejects empty frames first; kept for a caller that does not.
+        LocalizeError::ZeroSize { .. } => (Status::BAD_FRAME, Reason::ZERO_SIZE, text),
+        _ => (Status::NO_HAND, Reason::TOO_FEW_POINTS, text),
+    }
 }
 
 fn preprocess_refusal(e: &PreprocessError) -> Refusal {
@@ -391,6 +412,7 @@ fn preprocess_refusal(e: &PreprocessError) -> Refusal {
     let _ = write!(text, "{e}");
     match e {
         PreprocessError::FrameSize { .. } => (Status::BAD_FRAME, Reason::LENGTH_MISMATCH, text),
+        PreprocessError::ZeroSize { .. } => (Status::BAD_FRAME, Reason::ZERO_SIZE, text),
         _ => (Status::NO_HAND, Reason::TOO_FEW_POINTS, text),
     }
 }

@@ -373,6 +373,22 @@ fn malformed_frames_get_bad_frame_with_the_reason_and_serving_goes_on() {
             |h| h.depth_unit_mm = -1.0,
             Reason::BAD_DEPTH_UNIT,
         ),
+        // Finite but absurd values that once reached the localizer and panicked there.
+        (
+            "tiny depth unit",
+            |h| h.depth_unit_mm = 1e-20,
+            Reason::BAD_DEPTH_UNIT,
+        ),
+        (
+            "absurd intrinsics",
+            |h| h.fx = 1e-300,
+            Reason::BAD_INTRINSICS,
+        ),
+        (
+            "a box beside the image",
+            |h| h.hint = HandHint::bounding_box(5000.0, 20.0, 6000.0, 140.0),
+            Reason::BAD_HINT,
+        ),
     ];
     // Bad and good frames alternate: each bad one is answered and the next good one served.
     let total = 2 * cases.len() as u64;
