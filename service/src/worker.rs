@@ -33,6 +33,9 @@ use crate::publisher::Answer;
 use crate::receiver::Job;
 use crate::{Counters, TextBuf};
 
+/// A recycled frame buffer whose capacity exceeds this many times its last frame (or 64 Ki
+/// pixels) is shrunk to that frame.
+pub const RECYCLE_SHRINK_FACTOR: usize = 16;
 /// A track older than this (capture to capture) no longer seeds the next frame.
 pub const TRACK_MAX_AGE_NS: u64 = 250_000_000;
 /// A tracked centre further than this from the last frame's centre means the track was lost
@@ -170,7 +173,8 @@ impl Worker {
         });
     }
 
-    fn recycle(&self, frame: DepthFrame) {
+    fn recycle(&self, mut frame: DepthFrame) {
+        trim(&mut frame.pixels);
         // A full pool just drops the buffer (more were made than circulate now).
         let _ = self.pool.try_send(frame);
     }
@@ -394,6 +398,15 @@ impl Worker {
     }
 }
 
+/// Cuts a buffer far larger than the frame it carried (a burst of huge frames is over), so the
+/// pool does not keep that memory for good. The factor leaves streams of different sizes that
+/// share buffers alone.
+fn trim(pixels: &mut Vec<u16>) {
+    if pixels.capacity() > RECYCLE_SHRINK_FACTOR * pixels.len().max(1 << 16) {
+        pixels.shrink_to(pixels.len());
+    }
+}
+
 type Refusal = (Status, Reason, TextBuf);
 
 fn localize_refusal(e: &LocalizeError) -> Refusal {
@@ -468,4 +481,29 @@ fn locate_and_crop(
         .run(frame, &com, crop)
         .map_err(|e| preprocess_refusal(&e))?;
     Ok((com, Source::Automatic))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_buffer_left_from_huge_frames_is_trimmed_and_others_are_not() {
+        let huge = 4096 * 4096;
+        let mut after_burst = Vec::with_capacity(huge);
+        after_burst.resize(640 * 480, 0u16);
+        trim(&mut after_burst);
+        assert!(
+            after_burst.capacity() < huge / 4,
+            "{}",
+            after_burst.capacity()
+        );
+        assert_eq!(after_burst.len(), 640 * 480);
+
+        // Two cameras sharing buffers: a 1280×720 buffer carrying a 320×240 frame stays.
+        let mut shared = Vec::with_capacity(1280 * 720);
+        shared.resize(320 * 240, 0u16);
+        trim(&mut shared);
+        assert!(shared.capacity() >= 1280 * 720);
+    }
 }
