@@ -82,6 +82,15 @@ pub struct Localizer {
     best: Vec<Vector3<f64>>,
 }
 
+/// The frame's width and height; an empty image is an error (clamping into it would panic).
+fn image_size(frame: &DepthFrame) -> Result<(usize, usize)> {
+    let (width, height) = (frame.width(), frame.height());
+    if width == 0 || height == 0 {
+        return Err(LocalizeError::ZeroSize { width, height });
+    }
+    Ok((width, height))
+}
+
 impl Localizer {
     pub fn new(config: LocalizeConfig) -> Self {
         Localizer {
@@ -153,13 +162,7 @@ impl Localizer {
         b: &PixelBox,
         depth_range: Option<(f64, f64)>,
     ) -> Result<Vector3<f64>> {
-        let (w, h) = (frame.width(), frame.height());
-        if w == 0 || h == 0 {
-            return Err(LocalizeError::ZeroSize {
-                width: w,
-                height: h,
-            });
-        }
+        let (w, h) = image_size(frame)?;
         let clip = |x: f64, n: usize| x.round().clamp(0.0, n as f64 - 1.0) as usize;
         let (u0, u1, v0, v1) = (clip(b.u0, w), clip(b.u1, w), clip(b.v0, h), clip(b.v1, h));
         // A histogram of the raw depths in the box: walking its bins in order is walking the
@@ -228,13 +231,7 @@ impl Localizer {
 
     /// Automatic: the hand as the closest object.
     pub fn automatic(&mut self, frame: &DepthFrame) -> Result<Vector3<f64>> {
-        let (w, h) = (frame.width(), frame.height());
-        if w == 0 || h == 0 {
-            return Err(LocalizeError::ZeroSize {
-                width: w,
-                height: h,
-            });
-        }
+        let (w, h) = image_size(frame)?;
         let unit = frame.depth_unit_mm;
         // The nearest depth with support: the smallest raw value d with `min_support_px`
         // pixels in [d, d + 10 mm], from a histogram of the raw values (no sort).

@@ -114,6 +114,12 @@ pub(crate) struct Counters {
     pub by_automatic: AtomicU64,
 }
 
+/// Whether the `n`-th occurrence of a repeated error is logged: the first ten, then at
+/// powers of two, so an error that keeps coming does not flood the log.
+pub(crate) fn worth_logging(n: u64) -> bool {
+    n < 10 || n.is_power_of_two()
+}
+
 /// A reason text built without allocating: at most 63 bytes (the wire limit), cut at a
 /// character boundary, control characters (newlines of libtorch messages) as spaces.
 pub(crate) struct TextBuf {

@@ -268,7 +268,7 @@ impl PublisherThread {
         r.timings.total_ns = now.saturating_sub(r.received_ns);
         if let Err(e) = self.senders[idx].send(&r) {
             st.publish_errors += 1;
-            if st.publish_errors < 10 || st.publish_errors.is_power_of_two() {
+            if crate::worth_logging(st.publish_errors) {
                 warn!(
                     "stream {}: publishing a result failed ({} times): {e}",
                     self.stream_ids[idx], st.publish_errors

@@ -157,7 +157,7 @@ impl ReceiverThread {
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Stop, WAIT_SLICE)
             {
                 errors += 1;
-                if errors < 10 || errors.is_power_of_two() {
+                if crate::worth_logging(errors) {
                     warn!("WaitSet wait failed ({errors} times): {e:?}");
                 }
                 std::thread::sleep(Duration::from_millis(1));
@@ -235,7 +235,7 @@ impl ReceiverThread {
                 Ok(None) => return n,
                 Err(e) => {
                     let errors = self.counters.receive_errors.fetch_add(1, Ordering::Relaxed) + 1;
-                    if errors < 10 || errors.is_power_of_two() {
+                    if crate::worth_logging(errors) {
                         error!("stream {}: receive failed ({errors} times): {e}", s.id);
                     }
                     return n;

@@ -102,15 +102,14 @@ struct Buffers {
     frames: Vec<CubeFrame>,
     estimates: Vec<Estimate>,
     pending: Vec<Pending>,
-    /// Failed batches and panics so far: logged the first ten times, then at powers of two,
-    /// so a stream that keeps failing does not flood the log.
+    /// Failed batches and panics so far (logged by [`crate::worth_logging`]).
     failures: u64,
 }
 
 impl Buffers {
     fn log_this_failure(&mut self) -> bool {
         self.failures += 1;
-        self.failures < 10 || self.failures.is_power_of_two()
+        crate::worth_logging(self.failures)
     }
 }
 
