@@ -1,3 +1,4 @@
+use std::cell::Cell;
 use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
@@ -16,13 +17,26 @@ use crate::transport::{self as tp, EventService, Ipc, Receiver, ResultsService, 
 /// [`SynchronousMultiplexing`] — and call [`Consumer::try_next`] / [`Consumer::latest`] when
 /// it fires.
 ///
-/// Results are copied out of shared memory (704 bytes), so nothing is held between calls.
-/// A consumer that falls more than 256 results behind loses the oldest (safe overflow: the
-/// service never waits for a consumer); sequence numbers show the gap.
+/// Results are copied out of shared memory (720 bytes), so nothing is held between calls.
+///
+/// Losses are never silent (docs/RELIABILITY.md):
+/// - a consumer that falls more than 256 results behind loses the oldest (safe overflow:
+///   the service never waits for a consumer). The service numbers its results per stream
+///   ([`PoseResult::answer_index`]), so the consumer counts what it missed:
+///   [`Consumer::missed`];
+/// - frames the service never received (overwritten while it was stalled, or lost by a
+///   producer) are counted by the service in every result, [`PoseResult::frames_lost`];
+///   [`Consumer::frames_lost`] is the latest count.
+///
+/// [`Consumer::latest`] skips results on purpose; those do not count as missed.
 #[derive(Debug)]
 pub struct Consumer {
     stream: u32,
     receiver: Receiver<PoseResult>,
+    /// The answer index of the last result taken.
+    last_index: Cell<Option<u64>>,
+    missed: Cell<u64>,
+    frames_lost: Cell<u64>,
     _services: (ResultsService, EventService),
     _node: Node<Ipc>,
 }
@@ -37,6 +51,9 @@ impl Consumer {
         Ok(Self {
             stream,
             receiver,
+            last_index: Cell::new(None),
+            missed: Cell::new(0),
+            frames_lost: Cell::new(0),
             _services: (results, event),
             _node: node,
         })
@@ -50,18 +67,49 @@ impl Consumer {
     /// The next result, waiting up to `timeout`; `Ok(None)` when none came in time (or a
     /// signal interrupted the wait, so a Ctrl-C handler of the application gets control).
     pub fn next(&self, timeout: Duration) -> Result<Option<PoseResult>> {
-        self.receiver.next(timeout)
+        Ok(self.receiver.next(timeout)?.inspect(|r| self.note(r)))
     }
 
     /// The next result if one is queued, without waiting.
     pub fn try_next(&self) -> Result<Option<PoseResult>> {
-        self.receiver.try_next()
+        Ok(self.receiver.try_next()?.inspect(|r| self.note(r)))
     }
 
     /// Drains the queue and returns the newest result (for a renderer that only wants the
     /// current pose); `Ok(None)` when nothing was queued.
     pub fn latest(&self) -> Result<Option<PoseResult>> {
-        self.receiver.latest()
+        let mut last = None;
+        while let Some(r) = self.receiver.try_next()? {
+            self.note(&r);
+            last = Some(r);
+        }
+        self.receiver.drain_notifications()?;
+        Ok(last)
+    }
+
+    /// Results of this stream published by the service that this consumer never got: its
+    /// buffer overflowed while it was not reading. Counted from gaps in
+    /// [`PoseResult::answer_index`] (a service restart, which numbers from 0 again, is not a
+    /// gap).
+    pub fn missed(&self) -> u64 {
+        self.missed.get()
+    }
+
+    /// The service's count of this stream's frames it never received, as of the latest
+    /// result taken ([`PoseResult::frames_lost`]).
+    pub fn frames_lost(&self) -> u64 {
+        self.frames_lost.get()
+    }
+
+    fn note(&self, r: &PoseResult) {
+        if let Some(last) = self.last_index.get() {
+            if r.answer_index > last {
+                self.missed
+                    .set(self.missed.get() + (r.answer_index - last - 1));
+            }
+        }
+        self.last_index.set(Some(r.answer_index));
+        self.frames_lost.set(r.frames_lost);
     }
 
     /// The results event listener, for attaching to an iceoryx2 `WaitSet`.

@@ -129,6 +129,7 @@ fn serve(args: &Args) -> AnyResult<ExitCode> {
         let now = monotonic_ns();
         result.timings.total_ns = now.saturating_sub(received);
         result.published_ns = now;
+        result.answer_index = answered;
         results.send(&result)?;
         answered += 1;
     }

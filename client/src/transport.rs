@@ -13,7 +13,7 @@
 //! | service | payload | publishers | subscribers | subscriber buffer | borrowed | history | overflow |
 //! |---|---|---|---|---|---|---|---|
 //! | frames, per stream | `[u16]` + [`FrameHeader`] | 2 | 4 | 40 | 8 | 0 | safe |
-//! | results, per stream | [`PoseResult`] | 2 | 16 | 256 | 4 | 0 | safe |
+//! | results, per stream | [`PoseResult`] | 1 | 16 | 256 | 4 | 0 | safe |
 //! | stats | [`Stats`] | 2 | 16 | 4 | 2 | 0 | safe |
 //!
 //! Why these numbers:
@@ -26,7 +26,7 @@
 //!   producer's shared memory holds `4 × (40 + 8) + loans` frames (≈ 120 MB at 640×480), so
 //!   the subscriber count stays small: the service, a watcher, a recorder, one spare.
 //!   Two publishers allow a restarted producer while the dead one awaits clean-up.
-//! - *Results*: small (704 bytes), so a deep buffer is cheap: a consumer may look away for
+//! - *Results*: small (720 bytes), so a deep buffer is cheap: a consumer may look away for
 //!   256 frames (≈ 0.3 s at 800 FPS) without losing one. Sixteen subscribers per stream:
 //!   consumers, and one per producer, which watches for the answers to its own frames (see
 //!   [`Producer`](crate::Producer), "Leaving without losing frames").
@@ -82,8 +82,10 @@ pub mod qos {
     pub const FRAMES_SUBSCRIBER_BORROWED: usize = 8;
     /// Frames: loans a producer may hold at once (capture double/triple buffering).
     pub const FRAMES_PUBLISHER_LOANS: usize = 4;
-    /// Results: publishers per stream (a restarted service next to a dead one).
-    pub const RESULTS_MAX_PUBLISHERS: usize = 2;
+    /// Results: publishers per stream. One: only the service answers a stream, a second
+    /// publisher (another service, or an impostor of the same user) is refused. A service
+    /// restarted after a crash first removes the dead one's port (dead-node clean-up).
+    pub const RESULTS_MAX_PUBLISHERS: usize = 1;
     /// Results: subscribers per stream.
     pub const RESULTS_MAX_SUBSCRIBERS: usize = 16;
     /// Results: samples queued per subscriber.
@@ -313,12 +315,17 @@ impl<T: Copy + std::fmt::Debug + ZeroCopySend + 'static> Receiver<T> {
         while let Some(v) = self.try_next()? {
             last = Some(v);
         }
-        // Clear pending notifications so a following `next` does not wake for samples
-        // already drained.
+        self.drain_notifications()?;
+        Ok(last)
+    }
+
+    /// Clears pending notifications, so a following `next` does not wake for samples
+    /// already drained.
+    pub(crate) fn drain_notifications(&self) -> Result<()> {
         self.listener
             .try_wait(|_| {})
             .map_err(transport("drain notifications"))?;
-        Ok(last)
+        Ok(())
     }
 
     pub(crate) fn listener(&self) -> &Listener<Ipc> {

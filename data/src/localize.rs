@@ -24,6 +24,8 @@ pub enum LocalizeError {
     },
     #[error("the frame has no valid depth")]
     EmptyFrame,
+    #[error("the nearest object is {near_mm:.0} mm away, beyond the {max_mm:.0} mm hand range")]
+    BeyondRange { near_mm: f64, max_mm: f64 },
     #[error("the joints or hint are not finite or behind the camera")]
     BadInput,
     #[error("the frame is empty ({width}x{height})")]
@@ -55,6 +57,10 @@ pub struct LocalizeConfig {
     pub min_support_px: usize,
     /// Automatic: radius around the centre that counts as the hand, mm.
     pub hand_radius_mm: f64,
+    /// Automatic: a nearest object further than this is not taken for a hand, mm (hands
+    /// are tracked within reach of the sensor: the datasets' hands lie within about 1 m; a
+    /// bare wall or room behind is "no hand", not a pose).
+    pub max_hand_depth_mm: f64,
 }
 
 impl Default for LocalizeConfig {
@@ -65,6 +71,7 @@ impl Default for LocalizeConfig {
             band_mm: 150.0,
             min_support_px: 30,
             hand_radius_mm: 110.0,
+            max_hand_depth_mm: 2000.0,
         }
     }
 }
@@ -273,6 +280,12 @@ impl Localizer {
         };
         self.histogram.fill(0);
         let near = near_raw as f64 * unit;
+        if near > self.config.max_hand_depth_mm {
+            return Err(LocalizeError::BeyondRange {
+                near_mm: near,
+                max_mm: self.config.max_hand_depth_mm,
+            });
+        }
         let far = near + self.config.band_mm;
 
         // Region: 4-connected pixels inside the band, grown from the pixels at the nearest
@@ -460,6 +473,24 @@ mod tests {
         assert_eq!(
             Localizer::default().automatic(&DepthFrame::empty(Intrinsics::ICVL, 1.0)),
             Err(LocalizeError::EmptyFrame)
+        );
+    }
+
+    #[test]
+    fn nothing_within_hand_range_is_no_hand_not_a_pose() {
+        let mut f = hand_and_wall();
+        f.pixels.iter_mut().for_each(|p| *p = 2500);
+        assert_eq!(
+            Localizer::default().automatic(&f),
+            Err(LocalizeError::BeyondRange {
+                near_mm: 2500.0,
+                max_mm: 2000.0
+            })
+        );
+        f.pixels.iter_mut().for_each(|p| *p = 2000);
+        assert!(
+            Localizer::default().automatic(&f).is_ok(),
+            "the edge is in range"
         );
     }
 

@@ -15,6 +15,13 @@ pub const MAX_PIXELS: usize = (MAX_WIDTH as usize) * (MAX_HEIGHT as usize);
 pub const DEPTH_UNIT_MM_RANGE: std::ops::RangeInclusive<f32> = 1e-3..=1e3;
 /// Accepted focal lengths, pixels (sensors: a few hundred to a few thousand).
 pub const FOCAL_PX_RANGE: std::ops::RangeInclusive<f64> = 1.0..=1e5;
+/// Accepted depths of a centre hint, mm: from 1 mm (nothing is closer to a lens) to 100 m
+/// (beyond every depth sensor), so an absurd hint (1e-30 or 1e9 mm) is a bad hint rather than
+/// a cube of no or astronomical size.
+pub const HINT_DEPTH_MM_RANGE: std::ops::RangeInclusive<f32> = 1.0..=1e5;
+/// How far a capture time may lie ahead of the service's receive time, ns (clock reads of
+/// two processes a few µs apart); more is a producer clock other than `CLOCK_MONOTONIC`.
+pub const FUTURE_CAPTURE_TOLERANCE_NS: u64 = 1_000_000;
 /// Largest accepted |cx|, |cy|, pixels: the principal point may lie off the image (a crop of a
 /// larger sensor), but not so far that the back-projection loses all precision.
 pub const MAX_PRINCIPAL_PX: f64 = 4.0 * MAX_WIDTH as f64;
@@ -94,14 +101,14 @@ impl HandHint {
     }
 
     /// The hint, checked: `Ok(None)` for no hint, an error for an unknown kind, non-finite
-    /// values, a non-positive depth or an empty box.
+    /// values, a depth outside [`HINT_DEPTH_MM_RANGE`] or an empty box.
     pub fn get(&self) -> Result<Option<Hint>, BadFrameReason> {
         let bad = || BadFrameReason::BadHint { kind: self.kind.0 };
         let [a, b, c, d] = self.values;
         match self.kind {
             HintKind::NONE => Ok(None),
             HintKind::COM_UVD => {
-                if [a, b, c].iter().all(|x| x.is_finite()) && c > 0.0 {
+                if [a, b, c].iter().all(|x| x.is_finite()) && HINT_DEPTH_MM_RANGE.contains(&c) {
                     Ok(Some(Hint::ComUvd {
                         u: a,
                         v: b,
@@ -275,7 +282,7 @@ pub enum BadFrameReason {
         /// The unit found.
         value: f32,
     },
-    /// Unknown kind, non-finite values, non-positive depth, an empty box or a box that does
+    /// Unknown kind, non-finite values, a depth outside [`HINT_DEPTH_MM_RANGE`], an empty box or a box that does
     /// not overlap the image.
     #[error("bad hand hint (kind {kind})")]
     BadHint {
@@ -291,6 +298,13 @@ pub enum BadFrameReason {
     /// Every pixel is zero.
     #[error("all pixels are zero (no depth)")]
     AllZeroDepth,
+    /// The capture time is ahead of the receive time (checked by the service, which knows
+    /// the receive time: [`FrameHeader::check_capture_time`]).
+    #[error("capture time {ahead_us} µs in the future")]
+    CaptureInFuture {
+        /// How far ahead, µs (saturating).
+        ahead_us: u64,
+    },
 }
 
 impl BadFrameReason {
@@ -306,6 +320,7 @@ impl BadFrameReason {
             BadFrameReason::BadHint { .. } => Reason::BAD_HINT,
             BadFrameReason::BadGroundTruth { .. } => Reason::BAD_GROUND_TRUTH,
             BadFrameReason::AllZeroDepth => Reason::ALL_ZERO_DEPTH,
+            BadFrameReason::CaptureInFuture { .. } => Reason::CAPTURE_IN_FUTURE,
         }
     }
 }
@@ -390,6 +405,20 @@ impl FrameHeader {
     pub fn check_depth(pixels: &[u16]) -> Result<(), BadFrameReason> {
         if pixels.iter().all(|&p| p == 0) {
             Err(BadFrameReason::AllZeroDepth)
+        } else {
+            Ok(())
+        }
+    }
+
+    /// Rejects a capture time more than [`FUTURE_CAPTURE_TOLERANCE_NS`] after `received_ns`
+    /// (both `CLOCK_MONOTONIC`): a producer on another clock, whose latencies would be
+    /// meaningless.
+    pub fn check_capture_time(&self, received_ns: u64) -> Result<(), BadFrameReason> {
+        let ahead = self.capture_ns.saturating_sub(received_ns);
+        if ahead > FUTURE_CAPTURE_TOLERANCE_NS {
+            Err(BadFrameReason::CaptureInFuture {
+                ahead_us: ahead / 1000,
+            })
         } else {
             Ok(())
         }

@@ -52,18 +52,23 @@ mod time;
 
 pub use frame::{
     BadFrameReason, FrameHeader, GroundTruth, HandHint, Hint, HintKind, DEPTH_UNIT_MM_RANGE,
-    FOCAL_PX_RANGE, MAX_HEIGHT, MAX_PIXELS, MAX_PRINCIPAL_PX, MAX_WIDTH,
+    FOCAL_PX_RANGE, FUTURE_CAPTURE_TOLERANCE_NS, HINT_DEPTH_MM_RANGE, MAX_HEIGHT, MAX_PIXELS,
+    MAX_PRINCIPAL_PX, MAX_WIDTH,
 };
 pub use names::{frames_service, results_service, stats_service, unique_prefix, DEFAULT_PREFIX};
 pub use result::{PoseResult, StageTimings, REASON_TEXT_LEN};
-pub use stats::{LatencySummary, StageLatencies, Stats, STATS_STATUS_SLOTS};
+pub use stats::{
+    LatencySummary, StageLatencies, Stats, StreamCounters, STATS_STATUS_SLOTS, STATS_STREAM_SLOTS,
+};
 pub use status::{Reason, Status};
 pub use time::monotonic_ns;
 
 /// The wire version this crate writes and accepts. Bump it with any change of layout or
 /// meaning of a wire type (the layout tests fail on layout changes). Version 2 added
-/// [`PoseResult::has_gt_error`] / [`PoseResult::gt_error_mm`].
-pub const WIRE_VERSION: u32 = 2;
+/// [`PoseResult::has_gt_error`] / [`PoseResult::gt_error_mm`]; version 3 added the loss
+/// counters ([`PoseResult::answer_index`], [`PoseResult::frames_lost`], [`Stats::per_stream`],
+/// [`Stats::publish_errors`]).
+pub const WIRE_VERSION: u32 = 3;
 
 /// Number of hand joints (HANDS 2017 order, [`JOINT_NAMES`]).
 pub const NUM_JOINTS: usize = 21;

@@ -25,7 +25,7 @@ pub struct StageTimings {
 
 /// The payload of a result sample: the service's one answer to one frame (SPEC §7).
 ///
-/// Size 704 bytes, alignment 8 (pinned by `tests/layout.rs`). Pose fields (`joints` …
+/// Size 720 bytes, alignment 8 (pinned by `tests/layout.rs`). Pose fields (`joints` …
 /// `com`) are meaningful only when [`PoseResult::has_pose`] is 1; they are zero otherwise.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -45,6 +45,15 @@ pub struct PoseResult {
     pub received_ns: u64,
     /// When the service published this result.
     pub published_ns: u64,
+    /// Results this service run published on this stream before this one. Consecutive, so
+    /// a jump is results this consumer missed (its buffer overflowed, docs/RELIABILITY.md);
+    /// it starts again at 0 when the service restarts.
+    pub answer_index: u64,
+    /// Frames of this stream the service never received, counted since it started: the
+    /// producers' sequence numbers it skipped (overwritten in a full subscriber buffer while
+    /// the service was stalled, or lost on the producer's side). Cumulative, so a consumer
+    /// that missed results still sees the total.
+    pub frames_lost: u64,
     /// What became of the frame.
     pub status: Status,
     /// Why (a code of the status's family; [`Reason::NONE`] for ok).
@@ -88,6 +97,8 @@ impl Default for PoseResult {
             capture_ns: 0,
             received_ns: 0,
             published_ns: 0,
+            answer_index: 0,
+            frames_lost: 0,
             status: Status::OK,
             reason: Reason::NONE,
             has_pose: 0,

@@ -6,6 +6,27 @@ use crate::{Status, WIRE_VERSION};
 /// a newer service's extra statuses still add up.
 pub const STATS_STATUS_SLOTS: usize = 8;
 
+/// Entries of [`Stats::per_stream`]: as many as a service may serve streams.
+pub const STATS_STREAM_SLOTS: usize = 64;
+
+/// What happened to one stream's frames before any answer ([`Stats::per_stream`]).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
+#[type_name("kinehand::StreamCounters")]
+pub struct StreamCounters {
+    /// The stream id.
+    pub stream: u32,
+    /// 1 for an entry in use (the first [`Stats::streams`] entries), else 0.
+    pub in_use: u32,
+    /// Frames received on this stream.
+    pub frames_in: u64,
+    /// Frames the service never received: skipped sequence numbers (overwritten in a full
+    /// subscriber buffer, or lost on the producer's side); see [`PoseResult::frames_lost`](crate::PoseResult::frames_lost).
+    pub frames_lost: u64,
+    /// Times the sequence went back: a producer restarted (or a second one joined).
+    pub producer_restarts: u64,
+}
+
 /// Latency percentiles of one stage, nanoseconds (0 when `count` is 0).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default, ZeroCopySend)]
@@ -47,7 +68,7 @@ pub struct StageLatencies {
 
 /// The payload of the stats service ([`stats_service`](crate::stats_service)), published by the
 /// service once a second. Counters are cumulative since start; consumers get rates from the
-/// difference of two messages. Size 704 bytes, alignment 8.
+/// difference of two messages. Size 2768 bytes, alignment 8.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ZeroCopySend)]
 #[type_name("kinehand::Stats")]
@@ -71,14 +92,23 @@ pub struct Stats {
     /// Results published, by status code ([`Stats::out_slot`]).
     pub frames_out: [u64; STATS_STATUS_SLOTS],
     /// Sequence numbers skipped by producers' streams: frames lost before the service saw
-    /// them (e.g. overwritten in a full subscriber buffer).
+    /// them (e.g. overwritten in a full subscriber buffer). The sum of
+    /// [`StreamCounters::frames_lost`].
     pub frames_gap: u64,
     /// Inference batches run.
     pub batches: u64,
+    /// Results that could not be published (counted here, not as answered).
+    pub publish_errors: u64,
+    /// Frames refused because the frame memory budget was spent (answered `late`, reason
+    /// `memory-budget`), all streams.
+    pub memory_refused: u64,
     /// Latencies over the last `interval_ns`.
     pub interval: StageLatencies,
     /// Latencies since start.
     pub cumulative: StageLatencies,
+    /// Per stream, in the service's configuration order; the first [`Stats::streams`]
+    /// entries are in use.
+    pub per_stream: [StreamCounters; STATS_STREAM_SLOTS],
 }
 
 impl Default for Stats {
@@ -95,8 +125,11 @@ impl Default for Stats {
             frames_out: [0; STATS_STATUS_SLOTS],
             frames_gap: 0,
             batches: 0,
+            publish_errors: 0,
+            memory_refused: 0,
             interval: StageLatencies::default(),
             cumulative: StageLatencies::default(),
+            per_stream: [StreamCounters::default(); STATS_STREAM_SLOTS],
         }
     }
 }
@@ -121,5 +154,13 @@ impl Stats {
     /// Results published, all statuses.
     pub fn frames_out_total(&self) -> u64 {
         self.frames_out.iter().sum()
+    }
+
+    /// The counters of `stream`, when the service serves it.
+    pub fn stream(&self, stream: u32) -> Option<&StreamCounters> {
+        self.per_stream
+            .iter()
+            .take(self.streams as usize)
+            .find(|c| c.in_use == 1 && c.stream == stream)
     }
 }

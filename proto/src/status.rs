@@ -97,6 +97,10 @@ impl Reason {
     pub const BAD_GROUND_TRUTH: Reason = Reason(109);
     /// Bad frame: the header's stream id is not the stream of the service it came in on.
     pub const STREAM_MISMATCH: Reason = Reason(110);
+    /// Bad frame: the capture time lies ahead of the moment the service received the frame
+    /// (by more than [`FUTURE_CAPTURE_TOLERANCE_NS`](crate::FUTURE_CAPTURE_TOLERANCE_NS)):
+    /// the producer's clock is not `CLOCK_MONOTONIC`.
+    pub const CAPTURE_IN_FUTURE: Reason = Reason(111);
 
     /// No hand: nothing in the working depth range of the automatic localization.
     pub const NOTHING_IN_RANGE: Reason = Reason(201);
@@ -112,6 +116,9 @@ impl Reason {
     /// Late: a newer frame of the same stream was taken before any work on this one started
     /// (streams served newest-first).
     pub const SUPERSEDED: Reason = Reason(304);
+    /// Late: the frames the service holds would exceed its frame memory budget (the
+    /// stream's share of `frame-memory-mib`).
+    pub const MEMORY_BUDGET: Reason = Reason(305);
 
     /// Model error: inference returned an error.
     pub const INFERENCE_FAILED: Reason = Reason(401);
@@ -119,7 +126,7 @@ impl Reason {
     pub const NON_FINITE_OUTPUT: Reason = Reason(402);
 
     /// Every reason this version knows.
-    pub const ALL: [Reason; 19] = [
+    pub const ALL: [Reason; 21] = [
         Reason::NONE,
         Reason::LENGTH_MISMATCH,
         Reason::ZERO_SIZE,
@@ -131,12 +138,14 @@ impl Reason {
         Reason::BAD_HINT,
         Reason::BAD_GROUND_TRUTH,
         Reason::STREAM_MISMATCH,
+        Reason::CAPTURE_IN_FUTURE,
         Reason::NOTHING_IN_RANGE,
         Reason::TOO_FEW_POINTS,
         Reason::OVER_BUDGET,
         Reason::QUEUE_FULL,
         Reason::SHUTTING_DOWN,
         Reason::SUPERSEDED,
+        Reason::MEMORY_BUDGET,
         Reason::INFERENCE_FAILED,
         Reason::NON_FINITE_OUTPUT,
     ];
@@ -160,12 +169,14 @@ impl Reason {
             Reason::BAD_HINT => "bad-hint",
             Reason::BAD_GROUND_TRUTH => "bad-ground-truth",
             Reason::STREAM_MISMATCH => "stream-mismatch",
+            Reason::CAPTURE_IN_FUTURE => "capture-in-future",
             Reason::NOTHING_IN_RANGE => "nothing-in-range",
             Reason::TOO_FEW_POINTS => "too-few-points",
             Reason::OVER_BUDGET => "over-budget",
             Reason::QUEUE_FULL => "queue-full",
             Reason::SHUTTING_DOWN => "shutting-down",
             Reason::SUPERSEDED => "superseded",
+            Reason::MEMORY_BUDGET => "memory-budget",
             Reason::INFERENCE_FAILED => "inference-failed",
             Reason::NON_FINITE_OUTPUT => "non-finite-output",
             _ => "unknown",

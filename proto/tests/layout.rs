@@ -27,11 +27,12 @@ macro_rules! pin {
 
 #[test]
 fn wire_version_is_pinned() {
-    assert_eq!(WIRE_VERSION, 2);
+    assert_eq!(WIRE_VERSION, 3);
     assert_eq!(NUM_JOINTS, 21);
     assert_eq!(NUM_PARAMS, 61);
     assert_eq!(REASON_TEXT_LEN, 64);
     assert_eq!(STATS_STATUS_SLOTS, 8);
+    assert_eq!(STATS_STREAM_SLOTS, 64);
     assert_eq!(
         (MAX_WIDTH, MAX_HEIGHT, MAX_PIXELS),
         (4096, 4096, 4096 * 4096)
@@ -96,7 +97,7 @@ fn stage_timings_layout() {
 
 #[test]
 fn pose_result_layout() {
-    pin!(PoseResult, size 704, align 8, [
+    pin!(PoseResult, size 720, align 8, [
         wire_version: u32 => 0,
         stream: u32 => 4,
         sequence: u64 => 8,
@@ -104,20 +105,22 @@ fn pose_result_layout() {
         capture_ns: u64 => 24,
         received_ns: u64 => 32,
         published_ns: u64 => 40,
-        status: Status => 48,
-        reason: Reason => 52,
-        has_pose: u32 => 56,
-        batch_size: u32 => 60,
-        timings: StageTimings => 64,
-        joints: [[f32; 3]; 21] => 104,
-        params: [f32; 61] => 356,
-        t: [f32; 3] => 600,
-        alpha_z: f32 => 612,
-        scale: f32 => 616,
-        com: [f32; 3] => 620,
-        has_gt_error: u32 => 632,
-        gt_error_mm: f32 => 636,
-        reason_text: [u8; 64] => 640,
+        answer_index: u64 => 48,
+        frames_lost: u64 => 56,
+        status: Status => 64,
+        reason: Reason => 68,
+        has_pose: u32 => 72,
+        batch_size: u32 => 76,
+        timings: StageTimings => 80,
+        joints: [[f32; 3]; 21] => 120,
+        params: [f32; 61] => 372,
+        t: [f32; 3] => 616,
+        alpha_z: f32 => 628,
+        scale: f32 => 632,
+        com: [f32; 3] => 636,
+        has_gt_error: u32 => 648,
+        gt_error_mm: f32 => 652,
+        reason_text: [u8; 64] => 656,
     ]);
 }
 
@@ -143,7 +146,14 @@ fn latency_layout() {
 
 #[test]
 fn stats_layout() {
-    pin!(Stats, size 704, align 8, [
+    pin!(StreamCounters, size 32, align 8, [
+        stream: u32 => 0,
+        in_use: u32 => 4,
+        frames_in: u64 => 8,
+        frames_lost: u64 => 16,
+        producer_restarts: u64 => 24,
+    ]);
+    pin!(Stats, size 2768, align 8, [
         wire_version: u32 => 0,
         streams: u32 => 4,
         workers: u32 => 8,
@@ -155,8 +165,11 @@ fn stats_layout() {
         frames_out: [u64; 8] => 48,
         frames_gap: u64 => 112,
         batches: u64 => 120,
-        interval: StageLatencies => 128,
-        cumulative: StageLatencies => 416,
+        publish_errors: u64 => 128,
+        memory_refused: u64 => 136,
+        interval: StageLatencies => 144,
+        cumulative: StageLatencies => 432,
+        per_stream: [StreamCounters; 64] => 720,
     ]);
 }
 
@@ -173,6 +186,7 @@ fn type_names_are_pinned() {
             <GroundTruth as ZeroCopySend>::type_name(),
             <Status as ZeroCopySend>::type_name(),
             <Reason as ZeroCopySend>::type_name(),
+            <StreamCounters as ZeroCopySend>::type_name(),
         ]
     };
     assert_eq!(
@@ -185,6 +199,7 @@ fn type_names_are_pinned() {
             "kinehand::GroundTruth",
             "kinehand::Status",
             "kinehand::Reason",
+            "kinehand::StreamCounters",
         ]
     );
 }

@@ -157,6 +157,11 @@ fn hints_are_checked() {
         },
         HandHint::com_uvd(f32::NAN, 240.0, 450.0),
         HandHint::com_uvd(320.0, 240.0, 0.0),
+        // Absurd depths: no cube of that size or distance means anything.
+        HandHint::com_uvd(320.0, 240.0, 1e-30),
+        HandHint::com_uvd(320.0, 240.0, 0.5),
+        HandHint::com_uvd(320.0, 240.0, 1e9),
+        HandHint::com_uvd(320.0, 240.0, f32::MAX),
         HandHint::bounding_box(10.0, 20.0, 10.0, 140.0),
         HandHint::bounding_box(10.0, 200.0, 110.0, 140.0),
         HandHint::bounding_box(10.0, 20.0, f32::INFINITY, 140.0),
@@ -173,6 +178,35 @@ fn hints_are_checked() {
             v: 2.0,
             depth_mm: 3.0
         }))
+    );
+}
+
+#[test]
+fn hint_depths_at_the_ends_of_the_range_pass() {
+    for depth in [*HINT_DEPTH_MM_RANGE.start(), *HINT_DEPTH_MM_RANGE.end()] {
+        let mut h = good_header(4, 4);
+        h.hint = HandHint::com_uvd(1.0, 1.0, depth);
+        assert_eq!(h.validate(16), Ok(()), "{depth}");
+    }
+}
+
+#[test]
+fn a_capture_time_ahead_of_the_receive_time_is_rejected_past_the_tolerance() {
+    let mut h = good_header(4, 4);
+    h.capture_ns = 5_000_000_000;
+    assert_eq!(h.check_capture_time(5_000_000_000), Ok(()));
+    assert_eq!(h.check_capture_time(9_000_000_000), Ok(()), "in the past");
+    let edge = 5_000_000_000 - FUTURE_CAPTURE_TOLERANCE_NS;
+    assert_eq!(h.check_capture_time(edge), Ok(()), "within the tolerance");
+    let why = h.check_capture_time(edge - 1).unwrap_err();
+    assert_eq!(why.reason(), Reason::CAPTURE_IN_FUTURE);
+    assert_eq!(why.reason().status(), Some(Status::BAD_FRAME));
+    h.capture_ns = u64::MAX;
+    assert_eq!(
+        h.check_capture_time(0),
+        Err(BadFrameReason::CaptureInFuture {
+            ahead_us: u64::MAX / 1000
+        })
     );
 }
 
@@ -233,6 +267,7 @@ fn every_rejection_text_fits_the_wire_field_uncut() {
         BadFrameReason::BadHint { kind: u32::MAX },
         BadFrameReason::BadGroundTruth { present: u32::MAX },
         BadFrameReason::AllZeroDepth,
+        BadFrameReason::CaptureInFuture { ahead_us: u64::MAX },
     ];
     for why in extremes {
         let text = why.to_string();

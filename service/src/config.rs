@@ -17,6 +17,8 @@
 //! torch-threads = 1
 //! spin = false
 //! stats-interval-ms = 1000
+//! frame-memory-mib = 256  # frame buffers the service may hold, all streams (each stream
+//!                         # gets an equal share); frames past it are answered `late`
 //! # run-seconds = 30      # exit after this long (tools, tests)
 //! ```
 //!
@@ -44,6 +46,8 @@ pub const MAX_BATCH: usize = 256;
 pub const MAX_BATCH_WINDOW_US: u64 = 1_000_000;
 /// Largest latency budget (one minute).
 pub const MAX_LATENCY_BUDGET_MS: f64 = 60_000.0;
+/// Largest frame memory budget, MiB (64 GiB).
+pub const MAX_FRAME_MEMORY_MIB: u64 = 65_536;
 /// Longest prefix: the longest service name it makes (`{prefix}/stream/4294967295/results`)
 /// stays within iceoryx2's 255 bytes.
 pub const MAX_PREFIX_LEN: usize = 200;
@@ -114,6 +118,12 @@ pub struct Config {
     pub spin: bool,
     /// How often statistics are published on the stats service and logged, ms.
     pub stats_interval_ms: u64,
+    /// The frame memory budget, MiB: the pixel buffers the service holds (queued, in work and
+    /// pooled for reuse), all streams together. Each stream may use an equal share; a frame
+    /// that would exceed it is answered `late` (`memory-budget`) at once. The default holds
+    /// every buffer the queue and the workers can use at 640×480 (about 200 frames, 117 MiB)
+    /// with room to spare, and bounds a producer of 4096×4096 frames (32 MiB each) to eight.
+    pub frame_memory_mib: u64,
     /// Exit (cleanly, with the summary) after this many seconds; `None`: run until a signal.
     pub run_seconds: Option<f64>,
 }
@@ -137,6 +147,7 @@ impl Default for Config {
             torch_threads: 1,
             spin: false,
             stats_interval_ms: 1000,
+            frame_memory_mib: 256,
             run_seconds: None,
         }
     }
@@ -192,6 +203,9 @@ pub struct Overrides {
     /// Stats interval, ms.
     #[arg(long, value_name = "MS")]
     pub stats_interval_ms: Option<u64>,
+    /// Frame memory budget, MiB (all streams).
+    #[arg(long, value_name = "MIB")]
+    pub frame_memory_mib: Option<u64>,
     /// Exit after this many seconds.
     #[arg(long, value_name = "S")]
     pub run_seconds: Option<f64>,
@@ -375,6 +389,7 @@ impl Config {
         set(&mut self.torch_threads, &o.tuning.torch_threads);
         set(&mut self.spin, &o.tuning.spin);
         set(&mut self.stats_interval_ms, &o.stats_interval_ms);
+        set(&mut self.frame_memory_mib, &o.frame_memory_mib);
         if o.run_seconds.is_some() {
             self.run_seconds = o.run_seconds;
         }
@@ -489,12 +504,25 @@ impl Config {
                 "must be 10 to 3600000",
             );
         }
+        if !(1..=MAX_FRAME_MEMORY_MIB).contains(&self.frame_memory_mib) {
+            return invalid(
+                "frame-memory-mib",
+                self.frame_memory_mib.to_string(),
+                &format!("must be 1 to {MAX_FRAME_MEMORY_MIB}"),
+            );
+        }
         if let Some(r) = self.run_seconds {
             if !(r.is_finite() && r > 0.0) {
                 return invalid("run-seconds", r.to_string(), "must be above 0");
             }
         }
         Ok(())
+    }
+
+    /// The frame memory budget in bytes, and each stream's share of it.
+    pub fn frame_memory_bytes(&self) -> (u64, u64) {
+        let total = self.frame_memory_mib << 20;
+        (total, total / self.streams.len().max(1) as u64)
     }
 
     /// The latency budget in ns.

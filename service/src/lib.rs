@@ -39,6 +39,7 @@
 //! one `Vec` per wake inside iceoryx2's `WaitSet`.
 
 pub mod config;
+mod fault;
 mod publisher;
 mod receiver;
 pub mod stats;
@@ -146,6 +147,31 @@ pub(crate) struct Counters {
     pub by_hint: AtomicU64,
     pub by_tracking: AtomicU64,
     pub by_automatic: AtomicU64,
+    /// Frames answered `late` (memory budget), all streams.
+    pub memory_refused: AtomicU64,
+    /// Bytes of every frame buffer that exists (pooled or in flight): what the budget bounds.
+    pub buffer_bytes: AtomicU64,
+    /// Per stream index.
+    pub streams: Vec<StreamCounts>,
+}
+
+/// One stream's counters (see [`kinehand_proto::StreamCounters`]).
+#[derive(Debug, Default)]
+pub(crate) struct StreamCounts {
+    pub frames_in: AtomicU64,
+    pub frames_lost: AtomicU64,
+    pub producer_restarts: AtomicU64,
+    /// Pixel bytes of this stream's frames taken and not yet done with (its budget share).
+    pub bytes_in_flight: AtomicU64,
+}
+
+impl Counters {
+    fn new(streams: usize) -> Self {
+        Counters {
+            streams: (0..streams).map(|_| StreamCounts::default()).collect(),
+            ..Counters::default()
+        }
+    }
 }
 
 /// Whether the `n`-th occurrence of a repeated error is logged: the first ten, then at
@@ -252,6 +278,16 @@ impl Service {
     /// A model that cannot be loaded fails here, before any port exists.
     pub fn start(config: Config) -> Result<ServiceHandle, ServiceError> {
         config.validate()?;
+        let faults = fault::Faults::from_env().map_err(|reason| {
+            ServiceError::Config(ConfigError::Invalid {
+                key: "KINEHAND_FAULTS",
+                value: std::env::var("KINEHAND_FAULTS").unwrap_or_default(),
+                reason,
+            })
+        })?;
+        if faults != fault::Faults::default() {
+            warn!("fault injection on: {faults:?}");
+        }
         let started_ns = monotonic_ns();
         let device = match config.device {
             Device::Cpu => tch::Device::Cpu,
@@ -326,7 +362,7 @@ impl Service {
         let (pool_tx, pool_rx) = crossbeam_channel::bounded(in_flight);
         let (answers_tx, answers_rx) = crossbeam_channel::bounded(in_flight + 1024);
         let stop = Arc::new(AtomicBool::new(false));
-        let counters = Arc::new(Counters::default());
+        let counters = Arc::new(Counters::new(config.streams.len()));
         let tracks: worker::Tracks = Arc::new(
             (0..config.streams.len())
                 .map(|_| Mutex::new(None))
@@ -372,6 +408,7 @@ impl Service {
                 pin: config.pin_workers,
                 spin_ns: config.worker_spin_us * 1000,
                 track_margin_mm: config.track_window_mm,
+                faults,
             };
             workers.push(spawn(format!("kh-worker-{id}"), move || w.run())?);
         }
@@ -385,6 +422,9 @@ impl Service {
             counters: Arc::clone(&counters),
             stop: Arc::clone(&stop),
             spin: config.spin,
+            budget_bytes: config.frame_memory_bytes().0,
+            stream_share_bytes: config.frame_memory_bytes().1,
+            spare: std::cell::RefCell::new(Vec::with_capacity(in_flight)),
         };
         let receiver = spawn("kh-receiver".into(), move || receiver.run())?;
 

@@ -12,11 +12,21 @@ use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError};
 use kinehand_client::transport::{ResultSender, StatsSender};
-use kinehand_proto::{monotonic_ns, PoseResult, Reason, Stats, Status};
+use kinehand_proto::{
+    monotonic_ns, PoseResult, Reason, Stats, Status, StreamCounters, STATS_STREAM_SLOTS,
+};
 use tracing::{error, info, warn};
 
 use crate::stats::{Counts, Histograms, Summary};
 use crate::Counters;
+
+/// Most skipped arrival indices remembered per stream (the oldest is forgotten first: its
+/// result, if it ever comes, is then dropped as a duplicate and logged).
+const MAX_SKIPPED: usize = 1024;
+/// Farthest an arrival index may lie ahead of the next one to publish: more than any number
+/// of frames in flight (receiver, queue and batches), so only a bug gets here; such a result
+/// is dropped and logged instead of growing the ring without bound.
+pub(crate) const MAX_REORDER_AHEAD: u64 = 1 << 16;
 
 /// Most answers filed before the ready results are published (under a flood of answers the
 /// first ones must not wait for the last).
@@ -57,6 +67,9 @@ pub(crate) enum Filed {
     Late(PoseResult),
     /// Its arrival index was already published or filed (a bug elsewhere): dropped.
     Duplicate,
+    /// Its arrival index lies more than [`MAX_REORDER_AHEAD`] ahead (a bug elsewhere):
+    /// dropped.
+    TooFarAhead,
 }
 
 impl Reorder {
@@ -71,6 +84,9 @@ impl Reorder {
                 None => Filed::Duplicate,
             };
         };
+        if offset > MAX_REORDER_AHEAD {
+            return Filed::TooFarAhead;
+        }
         let offset = offset as usize;
         if self.ring.len() <= offset {
             self.ring.resize(offset + 1, None);
@@ -103,6 +119,9 @@ impl Reorder {
     pub fn skip(&mut self) {
         if let Some(head) = self.ring.pop_front() {
             if head.is_none() {
+                if self.skipped.len() >= MAX_SKIPPED {
+                    self.skipped.remove(0);
+                }
                 self.skipped.push(self.next);
             }
             self.next += 1;
@@ -146,6 +165,8 @@ struct State {
     publish_errors: u64,
     /// Per stream: results were filed since its last flush.
     filed: Vec<bool>,
+    /// Per stream: results published so far (the next [`PoseResult::answer_index`]).
+    published: Vec<u64>,
 }
 
 impl PublisherThread {
@@ -161,6 +182,7 @@ impl PublisherThread {
             counts: Counts::default(),
             publish_errors: 0,
             filed: vec![false; self.senders.len()],
+            published: vec![0; self.senders.len()],
         };
         let mut last_stats = Instant::now();
         let mut last_counts = st.counts.clone();
@@ -268,6 +290,10 @@ impl PublisherThread {
                 "stream {}: a second answer for arrival {} (sequence {}) dropped",
                 self.stream_ids[a.stream_idx], a.arrival, a.result.sequence
             ),
+            Filed::TooFarAhead => error!(
+                "stream {}: an answer for arrival {} (sequence {}) lies too far ahead; dropped",
+                self.stream_ids[a.stream_idx], a.arrival, a.result.sequence
+            ),
         }
     }
 
@@ -289,6 +315,10 @@ impl PublisherThread {
         let now = monotonic_ns();
         r.published_ns = now;
         r.timings.total_ns = now.saturating_sub(r.received_ns);
+        r.answer_index = st.published[idx];
+        r.frames_lost = self.counters.streams[idx]
+            .frames_lost
+            .load(Ordering::Relaxed);
         if let Err(e) = self.senders[idx].publish(&r) {
             st.publish_errors += 1;
             if crate::worth_logging(st.publish_errors) {
@@ -299,6 +329,7 @@ impl PublisherThread {
             }
             return;
         }
+        st.published[idx] += 1;
         st.interval.record(&r);
         st.cumulative.record(&r);
         st.counts.count(&r);
@@ -318,6 +349,19 @@ impl PublisherThread {
 
     fn publish_stats(&self, st: &State, elapsed: Duration) {
         let now = monotonic_ns();
+        let mut per_stream = [StreamCounters::default(); STATS_STREAM_SLOTS];
+        for (slot, (&id, c)) in per_stream
+            .iter_mut()
+            .zip(self.stream_ids.iter().zip(&self.counters.streams))
+        {
+            *slot = StreamCounters {
+                stream: id,
+                in_use: 1,
+                frames_in: c.frames_in.load(Ordering::Relaxed),
+                frames_lost: c.frames_lost.load(Ordering::Relaxed),
+                producer_restarts: c.producer_restarts.load(Ordering::Relaxed),
+            };
+        }
         let stats = Stats {
             streams: self.senders.len() as u32,
             workers: self.workers,
@@ -328,8 +372,11 @@ impl PublisherThread {
             frames_out: st.counts.by_status,
             frames_gap: self.counters.frames_gap.load(Ordering::Relaxed),
             batches: self.counters.batches.load(Ordering::Relaxed),
+            publish_errors: st.publish_errors,
+            memory_refused: self.counters.memory_refused.load(Ordering::Relaxed),
             interval: st.interval.latencies(),
             cumulative: st.cumulative.latencies(),
+            per_stream,
             ..Stats::default()
         };
         if let Err(e) = self.stats.send(&stats) {
@@ -409,5 +456,25 @@ mod tests {
         assert_eq!(r.insert(0, result(0)), Filed::Late(result(0)));
         assert_eq!(r.insert(0, result(0)), Filed::Duplicate);
         assert_eq!(r.insert(1, result(1)), Filed::Duplicate);
+    }
+
+    #[test]
+    fn the_ring_and_the_skip_list_stay_bounded() {
+        let mut r = Reorder::default();
+        assert_eq!(
+            r.insert(MAX_REORDER_AHEAD + 1, result(9)),
+            Filed::TooFarAhead
+        );
+        assert!(r.ring.is_empty(), "nothing grew");
+        // Skip more heads than the list keeps: the oldest are forgotten.
+        for _ in 0..MAX_SKIPPED + 10 {
+            r.insert(r.next + 1, result(0));
+            r.skip();
+            r.pop();
+        }
+        assert_eq!(r.skipped.len(), MAX_SKIPPED);
+        assert_eq!(r.insert(0, result(0)), Filed::Duplicate, "forgotten");
+        let kept = r.skipped[0];
+        assert!(matches!(r.insert(kept, result(0)), Filed::Late(_)));
     }
 }

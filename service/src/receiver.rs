@@ -6,17 +6,23 @@
 //!    order the publisher restores);
 //! 2. validate it ([`FrameHeader::validate_frame`], plus the stream id) → a malformed frame
 //!    is answered `bad-frame` with the reason, here and now;
+//!    and a capture time ahead of the receive time is answered `bad-frame` too;
 //! 3. when the worker queue is full, answer `late` (queue full) instead of blocking, so the
 //!    iceoryx2 subscriber buffer (40 frames) is always drained and no frame is lost there;
-//! 4. otherwise copy header and pixels into a [`DepthFrame`] from the free list (buffers are
+//! 4. when the frame would take the stream past its share of the frame memory budget, or
+//!    all frame buffers past the whole budget, answer `late` (memory budget);
+//! 5. otherwise copy header and pixels into a [`DepthFrame`] from the free list (buffers are
 //!    recycled by the workers, so steady state allocates nothing), release the sample at
 //!    once, and queue the job.
+//!
+//! Frames that never arrive are counted per stream from the producers' sequence numbers:
+//! a skipped number is a lost frame, a number that goes back a producer restart.
 //!
 //! Waiting is event-driven: an iceoryx2 `WaitSet` with every stream's frames listener
 //! attached (wakes on the producers' notifications; a 50 ms timeout re-checks the stop
 //! flag). With `spin`, the subscribers are polled in a loop instead.
 
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 use std::fmt::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
@@ -83,6 +89,11 @@ pub(crate) struct ReceiverThread {
     pub counters: Arc<Counters>,
     pub stop: Arc<AtomicBool>,
     pub spin: bool,
+    /// The frame memory budget, bytes: all buffers, and one stream's frames in flight.
+    pub budget_bytes: u64,
+    pub stream_share_bytes: u64,
+    /// Buffers back from the workers, kept here to choose from (capacity: every buffer).
+    pub spare: RefCell<Vec<DepthFrame>>,
 }
 
 /// A fresh (not yet pooled) frame buffer.
@@ -202,16 +213,85 @@ impl ReceiverThread {
         let arrival = s.next_arrival.get();
         s.next_arrival.set(arrival + 1);
         self.counters.frames_in.fetch_add(1, Ordering::Relaxed);
+        let counts = &self.counters.streams[s.idx];
+        counts.frames_in.fetch_add(1, Ordering::Relaxed);
         if let Some(last) = s.last_sequence.get() {
-            // A lower sequence is a restarted (or a second) producer, not a gap.
             if header.sequence > last.saturating_add(1) {
-                self.counters
-                    .frames_gap
-                    .fetch_add(header.sequence - last - 1, Ordering::Relaxed);
+                let lost = header.sequence - last - 1;
+                self.counters.frames_gap.fetch_add(lost, Ordering::Relaxed);
+                counts.frames_lost.fetch_add(lost, Ordering::Relaxed);
+            } else if header.sequence <= last {
+                // A lower sequence is a restarted (or a second) producer, not a gap.
+                counts.producer_restarts.fetch_add(1, Ordering::Relaxed);
             }
         }
         s.last_sequence.set(Some(header.sequence));
         arrival
+    }
+
+    /// A buffer for `pixels` pixels within the frame memory budget, or `None` when even
+    /// after freeing spare buffers it would not fit. The stream's share is checked (and
+    /// charged) by the caller.
+    fn buffer_for(&self, pixels: usize) -> Option<DepthFrame> {
+        let mut spare = self.spare.borrow_mut();
+        while let Ok(frame) = self.pool.try_recv() {
+            spare.push(frame);
+        }
+        // The smallest buffer that holds the frame, else the largest (grown the least).
+        let fits = spare
+            .iter()
+            .enumerate()
+            .filter(|(_, f)| f.pixels.capacity() >= pixels)
+            .min_by_key(|(_, f)| f.pixels.capacity())
+            .map(|(i, _)| i);
+        let pick = fits.or_else(|| {
+            spare
+                .iter()
+                .enumerate()
+                .max_by_key(|(_, f)| f.pixels.capacity())
+                .map(|(i, _)| i)
+        });
+        let mut frame = match pick {
+            Some(i) => spare.swap_remove(i),
+            None => new_buffer(),
+        };
+        let bytes = |px: usize| px as u64 * 2;
+        let old = frame.pixels.capacity();
+        let growth = bytes(pixels.saturating_sub(old));
+        // Free spare buffers (largest first) until the growth fits the budget.
+        while self.counters.buffer_bytes.load(Ordering::Relaxed) + growth > self.budget_bytes {
+            let Some(i) = spare
+                .iter()
+                .enumerate()
+                .max_by_key(|(_, f)| f.pixels.capacity())
+                .map(|(i, _)| i)
+            else {
+                break;
+            };
+            let freed = spare.swap_remove(i);
+            self.counters
+                .buffer_bytes
+                .fetch_sub(bytes(freed.pixels.capacity()), Ordering::Relaxed);
+        }
+        if self.counters.buffer_bytes.load(Ordering::Relaxed) + growth > self.budget_bytes {
+            spare.push(frame);
+            return None;
+        }
+        frame.pixels.clear();
+        frame.pixels.reserve_exact(pixels);
+        let new = frame.pixels.capacity();
+        self.counters
+            .buffer_bytes
+            .fetch_add(bytes(new.saturating_sub(old)), Ordering::Relaxed);
+        Some(frame)
+    }
+
+    /// A buffer that did not become a job: uncharged and kept.
+    fn keep(&self, s: &Stream, frame: DepthFrame) {
+        self.counters.streams[s.idx]
+            .bytes_in_flight
+            .fetch_sub(frame.pixels.len() as u64 * 2, Ordering::Relaxed);
+        self.spare.borrow_mut().push(frame);
     }
 
     fn answer(&self, s: &Stream, arrival: u64, result: PoseResult) {
@@ -256,7 +336,10 @@ impl ReceiverThread {
                 header.stream, s.id
             );
             Some((Status::BAD_FRAME, Reason::STREAM_MISMATCH))
-        } else if let Err(why) = header.validate_frame(sample.payload()) {
+        } else if let Err(why) = header
+            .validate_frame(sample.payload())
+            .and_then(|()| header.check_capture_time(received_ns))
+        {
             let _ = write!(text, "{why}");
             Some((Status::BAD_FRAME, why.reason()))
         } else if self.jobs.is_full() {
@@ -277,7 +360,35 @@ impl ReceiverThread {
             self.answer(s, arrival, r);
             return;
         }
-        let mut frame = self.pool.try_recv().unwrap_or_else(|_| new_buffer());
+        let pixels = sample.payload().len();
+        let counts = &self.counters.streams[s.idx];
+        let charge = pixels as u64 * 2;
+        let in_flight = counts.bytes_in_flight.load(Ordering::Relaxed);
+        let frame = if in_flight + charge > self.stream_share_bytes {
+            None
+        } else {
+            self.buffer_for(pixels)
+        };
+        let Some(mut frame) = frame else {
+            drop(sample);
+            let n = self.counters.memory_refused.fetch_add(1, Ordering::Relaxed) + 1;
+            if crate::worth_logging(n) {
+                warn!(
+                    "stream {}: a {}x{} frame exceeds the frame memory budget ({n} so far)",
+                    s.id, header.width, header.height
+                );
+            }
+            let _ = write!(
+                text,
+                "frame memory budget: {} MiB in flight on this stream",
+                in_flight >> 20
+            );
+            let mut r = PoseResult::for_frame(&header, received_ns);
+            r.set_status(Status::LATE, Reason::MEMORY_BUDGET, text.as_str());
+            self.answer(s, arrival, r);
+            return;
+        };
+        counts.bytes_in_flight.fetch_add(charge, Ordering::Relaxed);
         frame.intrinsics = Intrinsics {
             fx: header.fx,
             fy: header.fy,
@@ -287,7 +398,6 @@ impl ReceiverThread {
             height: header.height,
         };
         frame.depth_unit_mm = f64::from(header.depth_unit_mm);
-        frame.pixels.clear();
         frame.pixels.extend_from_slice(sample.payload());
         // Release the shared memory before anything else happens to the frame.
         drop(sample);
@@ -305,6 +415,7 @@ impl ReceiverThread {
             };
             let mut r = PoseResult::for_frame(&job.header, job.received_ns);
             r.set_status(Status::LATE, Reason::QUEUE_FULL, text);
+            self.keep(s, job.frame);
             self.answer(s, arrival, r);
         }
     }

@@ -107,6 +107,8 @@ pub(crate) struct Worker {
     /// A tracked frame is pre-processed within the last pose's box grown by this, mm (0: the
     /// whole image of the cube).
     pub track_margin_mm: f64,
+    /// Injected faults (tests only; none by default).
+    pub faults: crate::fault::Faults,
 }
 
 /// The worker's buffers, sized once.
@@ -245,10 +247,27 @@ impl Worker {
         });
     }
 
-    fn recycle(&self, mut frame: DepthFrame) {
+    /// Done with a frame: uncharges the stream's share of the frame memory budget and hands
+    /// the buffer back (trimmed when far larger than its frame; dropped, and uncounted, when
+    /// the pool is full).
+    fn recycle(&self, stream_idx: usize, mut frame: DepthFrame) {
+        let bytes = |px: usize| px as u64 * 2;
+        if let Some(counts) = self.counters.streams.get(stream_idx) {
+            counts
+                .bytes_in_flight
+                .fetch_sub(bytes(frame.pixels.len()), Ordering::Relaxed);
+        }
+        let before = frame.pixels.capacity();
         trim(&mut frame.pixels);
-        // A full pool just drops the buffer (more were made than circulate now).
-        let _ = self.pool.try_send(frame);
+        let mut freed = before - frame.pixels.capacity();
+        if let Err(e) = self.pool.try_send(frame) {
+            freed += e.into_inner().pixels.capacity();
+        }
+        if freed > 0 {
+            self.counters
+                .buffer_bytes
+                .fetch_sub(bytes(freed), Ordering::Relaxed);
+        }
     }
 
     fn track(&self, stream_idx: usize) -> Option<Track> {
@@ -329,65 +348,104 @@ impl Worker {
         let mut pending = std::mem::take(&mut b.pending);
         for (i, p) in pending.drain(..).enumerate() {
             let t1 = monotonic_ns();
-            let mut r = p.result;
-            r.batch_size = n as u32;
-            r.timings.inference_ns = inference_ns;
-            if let Some((reason, text)) = &failure {
-                r.set_status(Status::MODEL_ERROR, *reason, text.as_str());
-                r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
-                self.answer(p.stream_idx, p.arrival, r);
-                continue;
-            }
-            let e = &b.estimates[i];
-            let mut finite = true;
-            for (dst, src) in r.joints.iter_mut().zip(&e.joints_camera_mm) {
-                for c in 0..3 {
-                    dst[c] = src[c] as f32;
-                    finite &= dst[c].is_finite();
+            let (stream_idx, arrival, sequence) = (p.stream_idx, p.arrival, p.result.sequence);
+            let mut fallback = p.result;
+            // Result assembly runs outside the cascade's guard: a panic here must still give
+            // the frame its one answer.
+            let assembled = catch_unwind(AssertUnwindSafe(|| {
+                self.assemble(p, &b.estimates[i], n, inference_ns, failure.as_ref(), t1)
+            }));
+            match assembled {
+                Ok(r) => self.answer(stream_idx, arrival, r),
+                Err(_) => {
+                    if b.log_this_failure() {
+                        error!(
+                            "worker {}: assembling the result of stream index {stream_idx} \
+                             sequence {sequence} panicked (failure {})",
+                            self.id, b.failures
+                        );
+                    }
+                    fallback.batch_size = n as u32;
+                    fallback.timings.inference_ns = inference_ns;
+                    fallback.set_status(
+                        Status::MODEL_ERROR,
+                        Reason::INFERENCE_FAILED,
+                        "result assembly panicked",
+                    );
+                    fallback.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
+                    self.answer(stream_idx, arrival, fallback);
                 }
             }
-            if !finite {
-                r.set_status(
-                    Status::MODEL_ERROR,
-                    Reason::NON_FINITE_OUTPUT,
-                    "non-finite joints",
-                );
-                r.joints = [[0.0; 3]; NUM_JOINTS];
-                r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
-                self.answer(p.stream_idx, p.arrival, r);
-                continue;
-            }
-            if let Some(params) = &e.params_camera {
-                for (dst, &src) in r.params.iter_mut().zip(params.0.iter()) {
-                    *dst = src as f32;
-                }
-            }
-            r.t = [e.t_mm.x as f32, e.t_mm.y as f32, e.t_mm.z as f32];
-            r.alpha_z = e.alpha_z_rad as f32;
-            r.scale = e.scale as f32;
-            r.has_pose = 1;
-            if let Some(truth) = p.ground_truth.get() {
-                r.set_gt_error(truth);
-            }
-            r.set_status(Status::OK, Reason::NONE, "");
-            self.set_track(
-                p.stream_idx,
-                p.arrival,
-                Some(Track {
-                    arrival: p.arrival,
-                    capture_ns: r.capture_ns,
-                    com: Vector3::new(
-                        f64::from(r.com[0]),
-                        f64::from(r.com[1]),
-                        f64::from(r.com[2]),
-                    ),
-                    joints: e.joints_camera_mm,
-                }),
-            );
-            r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
-            self.answer(p.stream_idx, p.arrival, r);
         }
         b.pending = pending;
+    }
+
+    /// The result of one frame of a batch that ran (or failed with `failure`); sets the
+    /// stream's track from a pose.
+    fn assemble(
+        &self,
+        p: Pending,
+        e: &Estimate,
+        n: usize,
+        inference_ns: u64,
+        failure: Option<&(Reason, TextBuf)>,
+        t1: u64,
+    ) -> PoseResult {
+        let mut r = p.result;
+        r.batch_size = n as u32;
+        r.timings.inference_ns = inference_ns;
+        if let Some((reason, text)) = failure {
+            r.set_status(Status::MODEL_ERROR, *reason, text.as_str());
+            r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
+            return r;
+        }
+        self.faults.after_inference(r.sequence);
+        let mut finite = true;
+        for (dst, src) in r.joints.iter_mut().zip(&e.joints_camera_mm) {
+            for c in 0..3 {
+                dst[c] = src[c] as f32;
+                finite &= dst[c].is_finite();
+            }
+        }
+        if !finite {
+            r.set_status(
+                Status::MODEL_ERROR,
+                Reason::NON_FINITE_OUTPUT,
+                "non-finite joints",
+            );
+            r.joints = [[0.0; 3]; NUM_JOINTS];
+            r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
+            return r;
+        }
+        if let Some(params) = &e.params_camera {
+            for (dst, &src) in r.params.iter_mut().zip(params.0.iter()) {
+                *dst = src as f32;
+            }
+        }
+        r.t = [e.t_mm.x as f32, e.t_mm.y as f32, e.t_mm.z as f32];
+        r.alpha_z = e.alpha_z_rad as f32;
+        r.scale = e.scale as f32;
+        r.has_pose = 1;
+        if let Some(truth) = p.ground_truth.get() {
+            r.set_gt_error(truth);
+        }
+        r.set_status(Status::OK, Reason::NONE, "");
+        self.set_track(
+            p.stream_idx,
+            p.arrival,
+            Some(Track {
+                arrival: p.arrival,
+                capture_ns: r.capture_ns,
+                com: Vector3::new(
+                    f64::from(r.com[0]),
+                    f64::from(r.com[1]),
+                    f64::from(r.com[2]),
+                ),
+                joints: e.joints_camera_mm,
+            }),
+        );
+        r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
+        r
     }
 
     /// Budget check, localization and pre-processing of one job: either a pending slot in
@@ -403,7 +461,7 @@ impl Worker {
                 "a newer frame of the stream came first",
             );
             self.answer(job.stream_idx, job.arrival, r);
-            self.recycle(job.frame);
+            self.recycle(job.stream_idx, job.frame);
             return;
         }
         let age = start.saturating_sub(job.header.capture_ns);
@@ -417,7 +475,7 @@ impl Worker {
             );
             r.set_status(Status::LATE, Reason::OVER_BUDGET, text.as_str());
             self.answer(job.stream_idx, job.arrival, r);
-            self.recycle(job.frame);
+            self.recycle(job.stream_idx, job.frame);
             return;
         }
         let track = match job.header.hint.get() {
@@ -484,7 +542,7 @@ impl Worker {
                 self.answer(job.stream_idx, job.arrival, r);
             }
         }
-        self.recycle(job.frame);
+        self.recycle(job.stream_idx, job.frame);
     }
 }
 
@@ -503,7 +561,9 @@ fn localize_refusal(e: &LocalizeError) -> Refusal {
     let mut text = TextBuf::new();
     let _ = write!(text, "{e}");
     match e {
-        LocalizeError::EmptyFrame => (Status::NO_HAND, Reason::NOTHING_IN_RANGE, text),
+        LocalizeError::EmptyFrame | LocalizeError::BeyondRange { .. } => {
+            (Status::NO_HAND, Reason::NOTHING_IN_RANGE, text)
+        }
         // The receiver rejects empty frames first; kept for a caller that does not.
         LocalizeError::ZeroSize { .. } => (Status::BAD_FRAME, Reason::ZERO_SIZE, text),
         _ => (Status::NO_HAND, Reason::TOO_FEW_POINTS, text),

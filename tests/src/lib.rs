@@ -43,5 +43,19 @@ pub fn export_test_model_with(dir: &Path, kind: &str, stages: &str, net: &str) {
     );
 }
 
+/// [`export_test_model`] (variable, box,rot,scale) with a broken ParamNet for the fault tests:
+/// `fault` "nan" returns NaN, "batch" fails at batch > 1, both only on crops with a hand in
+/// them, so the service's warm-up passes and the fault shows at run time.
+pub fn export_faulty_test_model(dir: &Path, fault: &str) {
+    let status = Command::new(python())
+        .args(["-m", "kinehand_training.export_test_model", "--out"])
+        .arg(dir)
+        .args(["--fault", fault])
+        .current_dir(workspace_root().join("training"))
+        .status()
+        .expect("run the project's python (scripts/env.sh makes .venv)");
+    assert!(status.success(), "export of a {fault} fault model failed");
+}
+
 /// [`Proc`](process::Proc), the child process of the multi-process tests.
 pub use kinehand_test_process as process;

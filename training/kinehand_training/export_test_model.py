@@ -2,11 +2,16 @@
 a reference file of inputs and the eager model's outputs, for the Rust estimator's tests.
 
     python -m kinehand_training.export_test_model --out DIR [--kind K] [--stages box,rot,scale]
-        [--net pcnn|cnn]
+        [--net pcnn|cnn] [--fault nan|batch]
 
 Writes DIR/cascade.pt, DIR/manifest.json and DIR/reference.json: `images` (B, 176, 176),
 `out`, `t`, `alpha`, `s` as the eager module returns them, and `joints_cube` (B, 21, 3):
 FKINE (Python twin) and the back-transform, the cube-frame joints the Rust side must match.
+
+`--fault` exports a broken ParamNet for the service's fault tests, one that works on the
+service's warm-up input (every pixel at the background value 1) and fails on real crops: `nan`
+returns NaN, `batch` raises when a batch holds more than one frame. The manifest and reference
+are the healthy model's.
 """
 
 import argparse
@@ -17,7 +22,7 @@ import torch
 
 from . import geometry as g
 from .cascade import Cascade, Joints
-from .export import export_cascade
+from .export import export_cascade, script_cascade
 from .fkine import LAYOUT_VERSION, typical_adult_shape
 from .train import FORMAT, FORMAT_VERSION, parse_stages, variant_name
 
@@ -41,6 +46,30 @@ def test_images(batch: int, seed: int) -> torch.Tensor:
     return images
 
 
+class Faulty(torch.nn.Module):
+    """A ParamNet that fails on crops with a hand in them (some pixel below 0.5)."""
+
+    def __init__(self, inner: torch.nn.Module, fault: int):
+        super().__init__()
+        self.inner = inner
+        self.patch = inner.patch
+        self.fault = fault
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.broken(x, self.inner(x))
+
+    def forward_patches(self, x: torch.Tensor) -> torch.Tensor:
+        return self.broken(x, self.inner.forward_patches(x))
+
+    def broken(self, x: torch.Tensor, out: torch.Tensor) -> torch.Tensor:
+        if bool(x.min() < 0.5):
+            if self.fault == 1:
+                return out * float("nan")
+            if x.size(0) > 1:
+                raise RuntimeError("injected fault: this test model fails at batch > 1")
+        return out
+
+
 def main(argv: list[str] | None = None) -> None:
     p = argparse.ArgumentParser(description=__doc__)
     p.add_argument("--out", required=True)
@@ -49,6 +78,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--net", default="pcnn", choices=("pcnn", "cnn"), help="all four networks")
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--batch", type=int, default=4)
+    p.add_argument("--fault", choices=("nan", "batch"), help="a broken ParamNet (see above)")
     args = p.parse_args(argv)
     torch.manual_seed(args.seed)
     out = Path(args.out)
@@ -98,6 +128,9 @@ def main(argv: list[str] | None = None) -> None:
         "joints_cube": joints.flatten().tolist(),
     }
     (out / "reference.json").write_text(json.dumps(ref))
+    if args.fault:
+        model.param = Faulty(model.param, 1 if args.fault == "nan" else 2)
+        script_cascade(model).save(str(out / "cascade.pt"))
 
 
 if __name__ == "__main__":
