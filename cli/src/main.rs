@@ -42,6 +42,10 @@ enum Command {
     Watch(commands::watch::WatchArgs),
     /// Load generator: offered vs sustained frames/s, latency, lost, late, CPU.
     Bench(commands::bench::BenchArgs),
+    /// Fuzz the service end to end: mutated frames over iceoryx2, every one answered.
+    Fuzz(commands::fuzz::FuzzArgs),
+    /// Soak: service, camera and consumer for minutes; memory, fds and shared memory watched.
+    Soak(commands::soak::SoakArgs),
     /// Write the golden FKINE vectors both test suites read.
     Golden(commands::golden::GoldenArgs),
     /// A PNG of a frame or its pre-processed crop with the labels drawn on it.
@@ -82,6 +86,8 @@ fn run() -> anyhow::Result<()> {
         Command::Camera(c) => commands::camera::run(c),
         Command::Watch(a) => commands::watch::run(a),
         Command::Bench(a) => commands::bench::run(a),
+        Command::Fuzz(a) => commands::fuzz::run(a),
+        Command::Soak(a) => commands::soak::run(a),
         Command::Golden(a) => commands::golden::run(a),
         Command::View(a) => commands::view::run(a),
         Command::Data(c) => commands::data::run(c),

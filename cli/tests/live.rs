@@ -111,6 +111,76 @@ fn bench_at_a_modest_rate_ends_with_the_line_and_loses_no_frame() {
 }
 
 #[test]
+fn fuzz_answers_ten_thousand_mutated_frames_and_the_service_survives() {
+    let _serial = serial();
+    let (ok, out, err) = run(&[
+        "fuzz",
+        "--frames",
+        "10000",
+        "--seed",
+        "7",
+        "--model",
+        model().to_str().unwrap(),
+    ]);
+    assert!(ok, "fuzz failed\nstdout:\n{out}\nstderr:\n{err}");
+    let last = out.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("fuzz: 10000 sent, 10000 answered (ok "),
+        "last line: {last}\n{out}"
+    );
+    assert!(
+        last.contains(", lost 0, panics 0, service alive, "),
+        "{last}"
+    );
+    // The mutations reach the validation and the estimator alike.
+    for status in ["ok", "bad-frame"] {
+        let n = number_after(last, &format!("{status} ")).expect("a count");
+        assert!(n > 0.0, "no {status} answers: {last}");
+    }
+}
+
+#[test]
+fn a_one_minute_soak_loses_nothing_and_holds_memory_fds_and_shared_memory() {
+    let _serial = serial();
+    let (ok, out, err) = run(&[
+        "soak",
+        "--minutes",
+        "1",
+        "--settle-seconds",
+        "20",
+        "--rate",
+        "200",
+        "--loop-frames",
+        "60",
+        "--model",
+        model().to_str().unwrap(),
+    ]);
+    assert!(ok, "soak failed\nstdout:\n{out}\nstderr:\n{err}");
+    let last = out.lines().last().unwrap_or_default();
+    assert!(
+        last.starts_with("soak: 1 min, "),
+        "last line: {last}\n{out}"
+    );
+    assert!(last.contains(", lost 0, service rss start "), "{last}");
+    let start = number_after(last, "rss start ").expect("start");
+    let end = number_after(last, " end ").expect("end");
+    // Loose: 40 s of steady state on a shared CI machine (the recorded 30-minute run holds
+    // 1 MiB; docs/RELIABILITY.md).
+    assert!(end - start < 8.0, "rss grew {:.1} MiB: {last}", end - start);
+    let pair = |key: &str| {
+        let rest = &last[last.find(key).expect(key) + key.len()..];
+        let mut it = rest
+            .split(|c: char| !c.is_ascii_digit())
+            .filter(|t| !t.is_empty());
+        (it.next().unwrap().to_owned(), it.next().unwrap().to_owned())
+    };
+    let (fd0, fd1) = pair("fds ");
+    assert_eq!(fd0, fd1, "file descriptors leaked: {last}");
+    let (shm0, shm1) = pair("shm ");
+    assert_eq!(shm0, shm1, "shared-memory segments leaked: {last}");
+}
+
+#[test]
 fn bench_over_several_rates_prints_a_table_then_the_line() {
     let _serial = serial();
     let (ok, out, err) = run(&[

@@ -45,9 +45,9 @@ pub struct PoseResult {
     pub received_ns: u64,
     /// When the service published this result.
     pub published_ns: u64,
-    /// Results this service run published on this stream before this one. Consecutive, so
-    /// a jump is results this consumer missed (its buffer overflowed, docs/RELIABILITY.md);
-    /// it starts again at 0 when the service restarts.
+    /// Results this service run produced for this stream before this one. Consecutive, so
+    /// a jump is results this consumer missed (its buffer overflowed, or a publish failed:
+    /// docs/RELIABILITY.md); it starts again at 0 when the service restarts.
     pub answer_index: u64,
     /// Frames of this stream the service never received, counted since it started: the
     /// producers' sequence numbers it skipped (overwritten in a full subscriber buffer while

@@ -3,7 +3,9 @@
 //!
 //! - `panic-after-inference=SEQ`: a worker panics while it assembles the result of the frame
 //!   with sequence `SEQ`, after the cascade ran (the code the cascade's own guard does not
-//!   cover).
+//!   cover);
+//! - `fail-publish=SEQ`: publishing the result of the frame with sequence `SEQ` fails as if
+//!   iceoryx2 had refused it.
 //!
 //! Unset, nothing is injected; each check is one comparison with a value fixed at start.
 
@@ -11,6 +13,7 @@
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
 pub(crate) struct Faults {
     pub panic_after_inference: Option<u64>,
+    pub fail_publish: Option<u64>,
 }
 
 impl Faults {
@@ -27,16 +30,25 @@ impl Faults {
         let mut f = Faults::default();
         for entry in text.split(',').map(str::trim).filter(|e| !e.is_empty()) {
             match entry.split_once('=') {
-                Some(("panic-after-inference", seq)) => {
+                Some((name @ ("panic-after-inference" | "fail-publish"), seq)) => {
                     let seq = seq
                         .parse()
                         .map_err(|_| format!("KINEHAND_FAULTS: bad sequence in {entry:?}"))?;
-                    f.panic_after_inference = Some(seq);
+                    if name == "fail-publish" {
+                        f.fail_publish = Some(seq);
+                    } else {
+                        f.panic_after_inference = Some(seq);
+                    }
                 }
                 _ => return Err(format!("KINEHAND_FAULTS: unknown fault {entry:?}")),
             }
         }
         Ok(f)
+    }
+
+    /// Whether publishing the result of `sequence` is to fail.
+    pub fn publish_fails(&self, sequence: u64) -> bool {
+        self.fail_publish == Some(sequence)
     }
 
     /// Panics when the result of `sequence` is to fail after inference.
@@ -57,7 +69,15 @@ mod tests {
         assert_eq!(
             Faults::parse("panic-after-inference=12"),
             Ok(Faults {
-                panic_after_inference: Some(12)
+                panic_after_inference: Some(12),
+                fail_publish: None,
+            })
+        );
+        assert_eq!(
+            Faults::parse("fail-publish=4, panic-after-inference=1"),
+            Ok(Faults {
+                panic_after_inference: Some(1),
+                fail_publish: Some(4),
             })
         );
         assert!(Faults::parse("panic-after-inference=x").is_err());

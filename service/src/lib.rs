@@ -381,6 +381,7 @@ impl Service {
             stall_limit: Duration::from_nanos(budget_ns.saturating_mul(3))
                 .max(Duration::from_secs(5)),
             started_ns,
+            faults,
         };
         let publisher = spawn("kh-publisher".into(), move || publisher.run())?;
 

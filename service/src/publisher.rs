@@ -155,6 +155,8 @@ pub(crate) struct PublisherThread {
     /// cause it; without this a stream would stall for good).
     pub stall_limit: Duration,
     pub started_ns: u64,
+    /// Injected faults (tests only).
+    pub faults: crate::fault::Faults,
 }
 
 struct State {
@@ -165,7 +167,7 @@ struct State {
     publish_errors: u64,
     /// Per stream: results were filed since its last flush.
     filed: Vec<bool>,
-    /// Per stream: results published so far (the next [`PoseResult::answer_index`]).
+    /// Per stream: results numbered so far (the next [`PoseResult::answer_index`]).
     published: Vec<u64>,
 }
 
@@ -315,11 +317,22 @@ impl PublisherThread {
         let now = monotonic_ns();
         r.published_ns = now;
         r.timings.total_ns = now.saturating_sub(r.received_ns);
+        // Numbered whether or not it gets out: a result that fails to publish leaves a gap
+        // its consumers count as missed.
         r.answer_index = st.published[idx];
+        st.published[idx] += 1;
         r.frames_lost = self.counters.streams[idx]
             .frames_lost
             .load(Ordering::Relaxed);
-        if let Err(e) = self.senders[idx].publish(&r) {
+        let sent = if self.faults.publish_fails(r.sequence) {
+            Err(kinehand_client::Error::Transport {
+                op: "send result",
+                source: "injected fault".into(),
+            })
+        } else {
+            self.senders[idx].publish(&r).map(drop)
+        };
+        if let Err(e) = sent {
             st.publish_errors += 1;
             if crate::worth_logging(st.publish_errors) {
                 warn!(
@@ -329,7 +342,6 @@ impl PublisherThread {
             }
             return;
         }
-        st.published[idx] += 1;
         st.interval.record(&r);
         st.cumulative.record(&r);
         st.counts.count(&r);

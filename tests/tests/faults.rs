@@ -426,6 +426,37 @@ fn a_panic_while_assembling_a_result_is_answered_and_serving_goes_on() {
 }
 
 #[test]
+fn a_failed_publish_is_counted_as_a_failure_and_shows_as_a_missed_result() {
+    let _turn = serial();
+    let prefix = unique_prefix("flt-publish");
+    let svc = service_with(
+        &prefix,
+        model(),
+        &["--latency-budget-ms", "30000", "--stats-interval-ms", "100"],
+        &[("KINEHAND_FAULTS", "fail-publish=4")],
+    );
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    let stats = StatsConsumer::new(&prefix).expect("stats");
+    let mut p = producer(&prefix, 0);
+    let mut results = Vec::new();
+    for i in 0..10 {
+        send_seq(&mut p, i);
+        if i != 4 {
+            results.extend(results_until(&consumer, i));
+        }
+    }
+    let seqs: Vec<u64> = results.iter().map(|r| r.sequence).collect();
+    assert_eq!(seqs, [0, 1, 2, 3, 5, 6, 7, 8, 9], "4 never came out");
+    assert_eq!(consumer.missed(), 1, "the consumer sees the gap");
+    let s = stats_where(&stats, |s| s.frames_out_total() == 9);
+    assert_eq!(s.publish_errors, 1, "a failure, not an answer");
+    assert_eq!(s.stream(0).map(|c| c.frames_in), Some(10));
+    let f = svc.terminate(STARTUP);
+    assert!(f.stdout.contains(", 1 publish errors"), "{}", f.stdout);
+    assert!(f.stdout.contains("9 results out"), "{}", f.stdout);
+}
+
+#[test]
 fn odd_frames_get_defined_statuses() {
     let _turn = serial();
     let prefix = unique_prefix("flt-odd");

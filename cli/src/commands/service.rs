@@ -100,6 +100,8 @@ fn service_command(explicit: Option<&Path>) -> Result<(Command, String)> {
 struct Log {
     tail: VecDeque<String>,
     serving: Option<String>,
+    /// Lines that report a caught panic.
+    panics: u64,
 }
 
 const LOG_TAIL_LINES: usize = 30;
@@ -169,6 +171,9 @@ impl ServiceProcess {
                     let mut log = log_w.lock().unwrap_or_else(|p| p.into_inner());
                     if log.serving.is_none() && line.contains("serving streams") {
                         log.serving = Some(line.clone());
+                    }
+                    if line.contains("panicked") {
+                        log.panics += 1;
                     }
                     if log.tail.len() == LOG_TAIL_LINES {
                         log.tail.pop_front();
@@ -246,6 +251,11 @@ impl ServiceProcess {
                 None => l.clone(),
             }
         })
+    }
+
+    /// How many of its log lines so far reported a caught panic.
+    pub fn logged_panics(&self) -> u64 {
+        self.log.lock().unwrap_or_else(|p| p.into_inner()).panics
     }
 
     /// The last lines of its stderr.
