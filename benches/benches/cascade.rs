@@ -5,10 +5,10 @@
 //! `KINEHAND_TORCH_THREADS` says otherwise.
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
-use kinehand_data::localize::{LocalizeConfig, Localizer};
-use kinehand_data::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_data::readers::open_dataset;
 use kinehand_data::shared_data_dir;
+use kinehand_depth::localize::{LocalizeConfig, Localizer};
+use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_estimator::{Estimate, Estimator, EstimatorOptions};
 use kinehand_hand::joint_map::DatasetFormat;
 use std::path::PathBuf;

@@ -1,10 +1,10 @@
 //! Localization and pre-processing of a real 640×480 NYU frame (test frame 1).
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
-use kinehand_data::localize::{LocalizeConfig, Localizer};
-use kinehand_data::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_data::readers::open_dataset;
 use kinehand_data::shared_data_dir;
+use kinehand_depth::localize::{LocalizeConfig, Localizer};
+use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_hand::joint_map::DatasetFormat;
 
 fn depth(c: &mut Criterion) {
@@ -39,7 +39,7 @@ fn depth(c: &mut Criterion) {
 /// pre-processed.
 fn tracked(c: &mut Criterion) {
     use kinehand_data::readers::intrinsics_of;
-    use kinehand_data::DepthFrame;
+    use kinehand_depth::DepthFrame;
     use kinehand_synth::{
         FrameSampler, NoiseOptions, RenderOptions, Renderer, SamplerConfig, SensorNoise, SynthRng,
     };

@@ -3,10 +3,10 @@
 //!
 //!     cargo run --release -p kinehand-benches --example preprocess_tracked -- [ITERATIONS]
 
-use kinehand_data::localize::{LocalizeConfig, Localizer};
-use kinehand_data::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_data::readers::intrinsics_of;
-use kinehand_data::DepthFrame;
+use kinehand_depth::localize::{LocalizeConfig, Localizer};
+use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
+use kinehand_depth::DepthFrame;
 use kinehand_hand::joint_map::DatasetFormat;
 use kinehand_synth::{
     FrameSampler, NoiseOptions, RenderOptions, Renderer, SamplerConfig, SensorNoise, SynthRng,

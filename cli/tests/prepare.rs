@@ -6,7 +6,7 @@ mod common;
 
 use common::{failure, kinehand, stdout};
 use kinehand_data::shards::{read_shard, shard_indices, ShardSample};
-use kinehand_data::Intrinsics;
+use kinehand_depth::Intrinsics;
 use kinehand_hand::prelude::*;
 use kinehand_synth::{SynthConfig, SynthFrame, Synthesizer};
 use nalgebra::{Matrix3, Vector3};

@@ -3,10 +3,10 @@
 //!
 //!     cargo run --release -p kinehand-data --example preprocess_nyu -- [ITERATIONS]
 
-use kinehand_data::localize::{LocalizeConfig, Localizer};
-use kinehand_data::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_data::readers::open_dataset;
 use kinehand_data::shared_data_dir;
+use kinehand_depth::localize::{LocalizeConfig, Localizer};
+use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_hand::joint_map::DatasetFormat;
 
 fn main() {

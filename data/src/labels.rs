@@ -8,7 +8,7 @@
 //! | msra    | per sequence `joint.txt` | first line the frame count, then 21 × (x, y, z) | (x, −y, −z): MSRA stores y up and z negated |
 //! | hands17 | `Training_Annotation.txt` | image name, 21 × (x, y, z) | as stored |
 
-use crate::camera::Intrinsics;
+use kinehand_depth::camera::Intrinsics;
 use kinehand_hand::joint_map::DatasetFormat;
 use nalgebra::Vector3;
 use std::path::{Path, PathBuf};

@@ -1,28 +1,21 @@
-//! Depth-camera geometry and dataset readers.
+//! The offline datasets: what training, evaluation and the tools read and write, never the
+//! live service.
 //!
-//! [`camera`] holds the intrinsics of the known sensors and the uvd ↔ xyz conversions;
 //! [`labels`] reads the label files of NYU, ICVL, MSRA 2015 and HANDS 2017 into 3D points in
-//! kinehand's camera frame (x right, y down, z forward, mm).
+//! kinehand's camera frame (x right, y down, z forward, mm); [`readers`] loads their depth
+//! frames; [`shards`] is the training-set format; [`picture`] draws frames and crops for
+//! people. The depth frame, the intrinsics, localization and pre-processing are the realtime
+//! crate's (`kinehand-depth`).
 
-/// Intrinsics and projections.
-pub mod camera;
-/// Depth frames.
-pub mod depth;
 /// Label files of the public datasets.
 pub mod labels;
-/// Hand localization: the hand centre from labels, a hint, a previous pose or the frame itself.
-pub mod localize;
 /// Pictures of frames and crops with skeletons, for people.
 pub mod picture;
-/// The paper's pre-processing: R_CAM, the cube, the 176×176 crop, and its inverse.
-pub mod preprocess;
 /// Dataset readers: depth frames with their labels, one interface for all formats.
 pub mod readers;
 /// The training-set shard format (`.npy` arrays in a folder).
 pub mod shards;
 
-pub use camera::Intrinsics;
-pub use depth::DepthFrame;
 pub use labels::{read_labels, DataError, Labels};
 
 /// Where the shared public data lives: `$KINEHAND_DATA`, else `../shared/data` relative to

@@ -1,9 +1,9 @@
 //! Pictures for people: depth frames and crops as grey images with a skeleton drawn over them
 //! (used by `kinehand view`, later by the demo's snapshots).
 
-use crate::depth::DepthFrame;
-use crate::preprocess::Crop;
 use image::{Rgb, RgbImage};
+use kinehand_depth::depth::DepthFrame;
+use kinehand_depth::preprocess::Crop;
 use nalgebra::Vector2;
 
 /// The skeleton's bones as (parent, child) indices into 21 HANDS 2017 joints.

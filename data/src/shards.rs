@@ -7,7 +7,7 @@
 //!
 //! | array | dtype | shape | meaning |
 //! |---|---|---|---|
-//! | `images` | `<f4` | (N, 176, 176) | the pre-processed depth crop, row-major (row = cube y, down; column = cube x, right), values in [−1, 1], background +1 (see [`crate::preprocess`]) |
+//! | `images` | `<f4` | (N, 176, 176) | the pre-processed depth crop, row-major (row = cube y, down; column = cube x, right), values in [−1, 1], background +1 (see [`kinehand_depth::preprocess`]) |
 //! | `joints_cube` | `<f4` | (N, 21, 3) | the 21 joints (HANDS 2017 order) in the cube frame `R_CAM·(p − COM)`, mm |
 //! | `com` | `<f4` | (N, 3) | the hand centre (COM), camera frame, mm |
 //! | `r_cam` | `<f4` | (N, 3, 3) | R_CAM, row-major: `cube = r_cam @ (p − com)` |

@@ -1,8 +1,9 @@
 //! Localization and pre-processing on the real NYU test frame 1.
 
-use kinehand_data::localize::{LocalizeConfig, Localizer};
-use kinehand_data::preprocess::{Crop, CubeConfig, Preprocessor};
-use kinehand_data::{read_labels, shared_data_dir, DepthFrame, Intrinsics};
+use kinehand_data::{read_labels, shared_data_dir};
+use kinehand_depth::localize::{LocalizeConfig, Localizer};
+use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
+use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_hand::joint_map::DatasetFormat;
 use nalgebra::Vector3;
 

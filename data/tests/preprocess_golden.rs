@@ -4,8 +4,9 @@
 //! trained on crops made this way, so a change must be deliberate and measured, not a side
 //! effect of making it faster.
 
-use kinehand_data::preprocess::{Crop, CubeConfig, Preprocessor};
-use kinehand_data::{shared_data_dir, DepthFrame, Intrinsics};
+use kinehand_data::shared_data_dir;
+use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
+use kinehand_depth::{DepthFrame, Intrinsics};
 use nalgebra::Vector3;
 
 fn fnv1a(values: &[f32]) -> u64 {

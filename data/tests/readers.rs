@@ -3,7 +3,8 @@
 
 use image::{ImageBuffer, Luma, Rgb, RgbImage};
 use kinehand_data::readers::{open_dataset, read_msra_bin, ReadError};
-use kinehand_data::{read_labels, DataError, Intrinsics};
+use kinehand_data::{read_labels, DataError};
+use kinehand_depth::Intrinsics;
 use kinehand_hand::joint_map::DatasetFormat;
 use nalgebra::Vector3;
 use std::fs;

@@ -21,7 +21,7 @@ pub mod window;
 pub use manifest::{Entry, Kind, Manifest, Net, Patches, Stage, Variant};
 use window::{cut_into_patches, sample_window, SourcePlanes, WindowPose, WindowShape};
 
-use kinehand_data::preprocess::CubeFrame;
+use kinehand_depth::preprocess::CubeFrame;
 use kinehand_hand::fkine::{HandModel, Joints};
 use kinehand_hand::params::{HandParams, N_PARAMS};
 use kinehand_hand::shape::back_transform;
@@ -282,7 +282,7 @@ impl Estimator {
             let images = vec![1.0f32; n * INPUT_LEN];
             let frame = CubeFrame::new(
                 Vector3::new(0.0, 0.0, 500.0),
-                kinehand_data::preprocess::CubeConfig::default(),
+                kinehand_depth::preprocess::CubeConfig::default(),
             )
             .expect("a valid centre");
             let frames = vec![frame; n];
@@ -306,7 +306,7 @@ impl Estimator {
     }
 
     /// Run the cascade on a batch: `images` holds `frames.len()` crops of [`INPUT_LEN`] values
-    /// (row-major, as [`kinehand_data::preprocess::Crop::image`]), `frames` their cube frames;
+    /// (row-major, as [`kinehand_depth::preprocess::Crop::image`]), `frames` their cube frames;
     /// results go into `out[..frames.len()]`.
     pub fn estimate(
         &mut self,

@@ -1,7 +1,7 @@
 //! `manifest.json` of an exported model (training/kinehand_training/train.py writes it).
 
 use crate::{EstimatorError, Result, INPUT_PX};
-use kinehand_data::preprocess::CubeConfig;
+use kinehand_depth::preprocess::CubeConfig;
 use kinehand_hand::params::LAYOUT_VERSION;
 use serde::{Deserialize, Serialize};
 use std::path::Path;

@@ -3,7 +3,7 @@
 //! twin and back-transform in Python, FKINE and back-transform in Rust); and every way a model
 //! folder can be wrong fails at load with its own error.
 
-use kinehand_data::preprocess::{CubeConfig, CubeFrame};
+use kinehand_depth::preprocess::{CubeConfig, CubeFrame};
 use kinehand_estimator::{
     Entry, Estimate, Estimator, EstimatorError, EstimatorOptions, Kind, INPUT_LEN,
 };

@@ -54,7 +54,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::Node;
 use kinehand_client::transport::{self, FrameReceiver, Ipc, ResultSender, StatsSender};
-use kinehand_data::preprocess::{CubeConfig, CubeFrame};
+use kinehand_depth::preprocess::{CubeConfig, CubeFrame};
 use kinehand_estimator::{Estimate, Estimator, EstimatorOptions, INPUT_LEN};
 use kinehand_proto::{monotonic_ns, REASON_TEXT_LEN};
 

@@ -31,8 +31,8 @@ use std::time::Duration;
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder};
 use kinehand_client::transport::{FrameReceiver, FrameSample, Ipc};
-use kinehand_data::camera::Intrinsics;
-use kinehand_data::DepthFrame;
+use kinehand_depth::camera::Intrinsics;
+use kinehand_depth::DepthFrame;
 use kinehand_proto::{monotonic_ns, FrameHeader, PoseResult, Reason, Status};
 use tracing::{debug, error, warn};
 

@@ -25,11 +25,11 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
-use kinehand_data::localize::{LocalizeConfig, LocalizeError, Localizer, PixelBox};
-use kinehand_data::preprocess::{
+use kinehand_depth::localize::{LocalizeConfig, LocalizeError, Localizer, PixelBox};
+use kinehand_depth::preprocess::{
     Crop, CubeConfig, CubeFrame, PixelWindow, PreprocessError, Preprocessor,
 };
-use kinehand_data::DepthFrame;
+use kinehand_depth::DepthFrame;
 use kinehand_estimator::{Estimate, Estimator, EstimatorError, INPUT_LEN};
 use kinehand_proto::{monotonic_ns, GroundTruth, Hint, PoseResult, Reason, Status, NUM_JOINTS};
 use nalgebra::Vector3;

@@ -4,7 +4,7 @@
 //! `cargo run --release -p kinehand-synth --example contact_sheet -- OUT.png [seed] [count]
 //! [--clean] [--background] [--icvl]`
 
-use kinehand_data::Intrinsics;
+use kinehand_depth::Intrinsics;
 use kinehand_synth::{SynthConfig, Synthesizer};
 
 fn main() {

@@ -1,6 +1,6 @@
 //! Times the stages of frame synthesis (sampling, rendering, noise) separately, single
 //! threaded. `cargo run --release -p kinehand-synth --example stage_times [render|noise|all]`
-use kinehand_data::{DepthFrame, Intrinsics};
+use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_synth::{
     FrameSampler, NoiseOptions, RenderOptions, Renderer, SamplerConfig, SensorNoise, SynthRng,
 };

@@ -22,7 +22,7 @@
 //! ## One frame
 //!
 //! ```
-//! use kinehand_data::Intrinsics;
+//! use kinehand_depth::Intrinsics;
 //! use kinehand_synth::{SynthConfig, Synthesizer};
 //!
 //! let mut synth = Synthesizer::new(SynthConfig::new(7, Intrinsics::NYU)).unwrap();
@@ -37,7 +37,7 @@
 //! ## Many frames, no allocation
 //!
 //! ```
-//! use kinehand_data::Intrinsics;
+//! use kinehand_depth::Intrinsics;
 //! use kinehand_synth::{SynthConfig, SynthFrame, Synthesizer};
 //!
 //! let mut synth = Synthesizer::new(SynthConfig::new(7, Intrinsics::ICVL)).unwrap();
@@ -51,7 +51,7 @@
 //! ## Pieces on their own
 //!
 //! ```
-//! use kinehand_data::Intrinsics;
+//! use kinehand_depth::Intrinsics;
 //! use kinehand_hand::prelude::*;
 //! use kinehand_synth::{subject_shape, Renderer, RenderOptions};
 //!
@@ -96,7 +96,7 @@ pub use sampler::{
     SampledHand, SamplerConfig, ViewKind,
 };
 
-use kinehand_data::{DepthFrame, Intrinsics};
+use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_hand::fkine::Joints;
 use kinehand_hand::params::{HandParams, HandShape};
 use nalgebra::Vector3;

@@ -30,7 +30,7 @@
 use crate::error::{Result, SynthError};
 use crate::render::{prepare_frame, quantize_mm, sphere_bounds, DepthImage};
 use crate::rng::SynthRng;
-use kinehand_data::DepthFrame;
+use kinehand_depth::DepthFrame;
 use kinehand_hand::fkine::Joints;
 use kinehand_hand::joints::Joint;
 use nalgebra::{Matrix3, Rotation3, Vector3};

@@ -43,7 +43,7 @@
 //! frame nothing is allocated. Geometry in front of [`RenderOptions::near_mm`] is clipped.
 
 use crate::error::{Result, SynthError};
-use kinehand_data::{DepthFrame, Intrinsics};
+use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_hand::fkine::Joints;
 use kinehand_hand::joints::{Finger, Joint};
 use kinehand_hand::params::HandShape;

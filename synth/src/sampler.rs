@@ -53,7 +53,7 @@
 use crate::error::{Result, SynthError};
 use crate::render::{hand_size, validate_intrinsics, ArmPose, HandDimensions};
 use crate::rng::{stream, SynthRng};
-use kinehand_data::Intrinsics;
+use kinehand_depth::Intrinsics;
 use kinehand_hand::fkine::{HandModel, Joints};
 use kinehand_hand::joints::{Finger, Joint};
 use kinehand_hand::limits::JointLimits;

@@ -1,7 +1,7 @@
 //! End-to-end checks of the synthetic data: geometry of the rendered hand against its joints,
 //! background, determinism, subjects, limits, cameras, noise statistics, and a speed report.
 
-use kinehand_data::{DepthFrame, Intrinsics};
+use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_hand::prelude::*;
 use kinehand_synth::render::{hand_size, project_to_pixel};
 use kinehand_synth::{

@@ -1,6 +1,6 @@
 """Image geometry of the cascade: the cube image, augmentation and the normalization warps.
 
-The pre-processed image (data/src/preprocess.rs) is an orthographic view of a cube of edge
+The pre-processed image (depth/src/preprocess.rs) is an orthographic view of a cube of edge
 E = 300 mm around the COM: pixel column i of N = 176 covers cube x in
 [-E/2 + i·E/N, -E/2 + (i+1)·E/N), rows likewise y (down), and its value is z / (E/2), +1 where
 nothing was measured. In normalized image coordinates (u, v) = (x, y) / (E/2) the pixel centres

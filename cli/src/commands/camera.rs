@@ -18,7 +18,7 @@ use clap::{Args, Subcommand};
 use kinehand_client::prelude::*;
 use kinehand_client::FrameLoan;
 use kinehand_data::readers::{intrinsics_of, ReadError};
-use kinehand_data::{DepthFrame, Intrinsics};
+use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_hand::prelude::*;
 use kinehand_proto::WireJoints;
 use kinehand_synth::{

@@ -28,9 +28,9 @@ mod png;
 pub use msra::{read_msra_bin, MsraBinHeader, MsraReader};
 pub use png::{read_nyu_png, read_png16, PngDepth, PngReader};
 
-use crate::camera::Intrinsics;
-use crate::depth::DepthFrame;
 use crate::labels::{DataError, Labels};
+use kinehand_depth::camera::Intrinsics;
+use kinehand_depth::depth::DepthFrame;
 use kinehand_hand::joint_map::DatasetFormat;
 use nalgebra::Vector3;
 use std::fmt::Write as _;

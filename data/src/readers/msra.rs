@@ -1,9 +1,9 @@
 //! MSRA 2015: one sequence folder with `joint.txt` and `000000_depth.bin`, `000001_depth.bin`, ….
 
 use super::{check_index, find_label_file, DatasetReader, ReadError, Result, Sample};
-use crate::camera::Intrinsics;
-use crate::depth::DepthFrame;
 use crate::labels::{read_labels, Labels};
+use kinehand_depth::camera::Intrinsics;
+use kinehand_depth::depth::DepthFrame;
 use kinehand_hand::joint_map::DatasetFormat;
 use std::fmt;
 use std::path::{Path, PathBuf};

@@ -3,10 +3,10 @@
 use super::{
     check_index, find_label_file, intrinsics_of, DatasetReader, ReadError, Result, Sample,
 };
-use crate::camera::Intrinsics;
-use crate::depth::DepthFrame;
 use crate::labels::{read_labels, Labels};
 use image::{DynamicImage, ImageReader};
+use kinehand_depth::camera::Intrinsics;
+use kinehand_depth::depth::DepthFrame;
 use kinehand_hand::joint_map::DatasetFormat;
 use std::path::{Path, PathBuf};
 

@@ -3,10 +3,10 @@
 //! pixels, and every crop it gives is finite and in [−1, 1]. Errors are fine (a clear
 //! refusal is the service's `no-hand` or `bad-frame`); panics and NaN crops are not.
 
-use kinehand_data::camera::Intrinsics;
-use kinehand_data::localize::{LocalizeConfig, Localizer, PixelBox};
-use kinehand_data::preprocess::{Crop, CubeConfig, Preprocessor};
-use kinehand_data::DepthFrame;
+use kinehand_depth::camera::Intrinsics;
+use kinehand_depth::localize::{LocalizeConfig, Localizer, PixelBox};
+use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
+use kinehand_depth::DepthFrame;
 use kinehand_proto::{FrameHeader, HandHint, Hint, HintKind, MAX_PRINCIPAL_PX};
 use nalgebra::Vector3;
 use proptest::prelude::*;
