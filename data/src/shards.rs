@@ -15,7 +15,7 @@
 //! | `t` | `<f4` | (N, 3) | ground-truth translation MMCP − COM in the cube frame, mm |
 //! | `alpha_z` | `<f4` | (N,) | ground-truth in-plane angle of MTIP − MMCP from +x, rad |
 //! | `scale` | `<f4` | (N,) | ground-truth hand scale s |
-//! | `params` | `<f4` | (N, 61) | hand parameters Λ (SPEC §3 order); a row of NaN where unknown |
+//! | `params` | `<f4` | (N, 61) | hand parameters Λ (DESIGN.md §2 order); a row of NaN where unknown |
 //! | `has_params` | `\|u1` | (N,) | 1 where the `params` row is known, else 0 |
 //!
 //! [`ShardWriter`](crate::shards::ShardWriter) also writes `README.txt` into the folder: this table in plain text, plus
@@ -101,6 +101,75 @@ pub struct ShardSample {
     pub scale: f32,
     /// Λ where known (stored as a NaN row with `has_params` 0 where not).
     pub params: Option<[f32; PARAMS]>,
+}
+
+/// Why [`SampleBuilder::build`] made no sample of a frame.
+#[derive(Debug, Error)]
+pub enum SampleError {
+    /// The training-time centre could not be found from the labelled points.
+    #[error("localization: {0}")]
+    Localization(#[from] kinehand_depth::localize::LocalizeError),
+    /// The crop could not be made around that centre.
+    #[error("pre-processing: {0}")]
+    Preprocess(#[from] kinehand_depth::preprocess::PreprocessError),
+}
+
+/// The one contract of a training sample, for every source (synthetic subjects, datasets):
+/// the centre from the labelled points (as the paper does at training time), the
+/// pre-processed crop around it, the 21 joints in the crop's cube frame, the cascade's
+/// ground-truth t, α_z, s against the reference bone-length sum, and Λ where known. One per
+/// thread: its buffers are reused.
+pub struct SampleBuilder {
+    localizer: kinehand_depth::localize::Localizer,
+    pre: kinehand_depth::preprocess::Preprocessor,
+    crop: kinehand_depth::preprocess::Crop,
+}
+
+impl SampleBuilder {
+    /// A builder for crops of `cube`.
+    pub fn new(cube: kinehand_depth::preprocess::CubeConfig) -> Self {
+        use kinehand_depth::localize::{LocalizeConfig, Localizer};
+        use kinehand_depth::preprocess::{Crop, Preprocessor};
+        SampleBuilder {
+            localizer: Localizer::new(LocalizeConfig::default()),
+            pre: Preprocessor::new(cube),
+            crop: Crop::new(cube),
+        }
+    }
+
+    /// The sample of `frame`: centred from `centre_points` (the labelled points, camera mm),
+    /// with `joints` (the 21 model joints, camera mm) as its labels.
+    pub fn build(
+        &mut self,
+        frame: &kinehand_depth::DepthFrame,
+        centre_points: &[nalgebra::Vector3<f64>],
+        joints: &kinehand_hand::fkine::Joints,
+        subject: i32,
+        params: Option<&kinehand_hand::params::HandParams>,
+        reference_bone_sum: f64,
+    ) -> std::result::Result<ShardSample, SampleError> {
+        let com = self.localizer.centre_from_joints(frame, centre_points)?;
+        self.pre.run(frame, &com, &mut self.crop)?;
+        let geo = &self.crop.geometry;
+        let joints_cube = joints.map(|j| geo.camera_to_cube(&j));
+        let gt = kinehand_hand::shape::ground_truth_transforms(
+            &joints_cube,
+            &nalgebra::Vector3::zeros(),
+            reference_bone_sum,
+        );
+        let r = geo.r_cam.matrix();
+        Ok(ShardSample {
+            image: self.crop.image.clone(),
+            joints_cube: joints_cube.map(|j| [j.x as f32, j.y as f32, j.z as f32]),
+            com: [com.x as f32, com.y as f32, com.z as f32],
+            r_cam: [0, 1, 2].map(|i| [0, 1, 2].map(|j| r[(i, j)] as f32)),
+            subject,
+            t: [gt.t_mm.x as f32, gt.t_mm.y as f32, gt.t_mm.z as f32],
+            alpha_z: gt.alpha_z_rad as f32,
+            scale: gt.scale as f32,
+            params: params.map(|p| p.0.map(|v| v as f32)),
+        })
+    }
 }
 
 /// What a finished writer wrote.
@@ -292,7 +361,7 @@ t            <f4    (N, 3)         ground truth MMCP - COM in the cube frame, mm
 alpha_z      <f4    (N,)           ground truth angle of MTIP - MMCP in the image plane,
                                    from +x, rad
 scale        <f4    (N,)           ground truth hand scale s
-params       <f4    (N, 61)        hand parameters (kinehand SPEC section 3 order); NaN row
+params       <f4    (N, 61)        hand parameters (docs/DESIGN.md §2 order); NaN row
                                    where unknown
 has_params   |u1    (N,)           1 where the params row is known, else 0
 ";

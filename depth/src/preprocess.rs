@@ -1,4 +1,4 @@
-//! The paper's pre-processing (Sec. III-A, SPEC §4): R_CAM from the hand centre (COM), a fixed
+//! The paper's pre-processing (Sec. III-A, DESIGN.md §3): R_CAM from the hand centre (COM), a fixed
 //! cube around the COM, an orthographic re-projection to 176×176, a 3×3 median filter and
 //! depths normalized to [−1, 1] with background +1 — and the exact inverse of every step.
 //!

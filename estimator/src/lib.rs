@@ -34,7 +34,7 @@ fn elapsed_ns(since: Instant) -> u64 {
     since.elapsed().as_nanos() as u64
 }
 
-/// Side of the input crops, pixels (SPEC §4).
+/// Side of the input crops, pixels (DESIGN.md §3).
 pub const INPUT_PX: usize = 176;
 /// Values per input crop.
 pub const INPUT_LEN: usize = INPUT_PX * INPUT_PX;

@@ -1,4 +1,4 @@
-//! The 21 hand joints in the HANDS 2017 order (SPEC §2) and the five digits.
+//! The 21 hand joints in the HANDS 2017 order (DESIGN.md §1) and the five digits.
 
 /// Number of joints the model produces.
 pub const N_JOINTS: usize = 21;
@@ -26,7 +26,7 @@ impl Finger {
         self as usize
     }
 
-    /// One-letter name used in the SPEC (T, I, M, R, P).
+    /// One-letter name used in the joint names (T, I, M, R, P; docs/DESIGN.md §1).
     pub fn letter(self) -> char {
         ['T', 'I', 'M', 'R', 'P'][self as usize]
     }

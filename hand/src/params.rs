@@ -1,4 +1,4 @@
-//! The 61 hand parameters Λ (SPEC §3) and their layout.
+//! The 61 hand parameters Λ (DESIGN.md §2) and their layout.
 //!
 //! | slice   | meaning                                                   | unit |
 //! |---------|-----------------------------------------------------------|------|
@@ -72,7 +72,7 @@ pub fn pose_param_index(p: usize) -> usize {
     }
 }
 
-/// The hand parameters Λ as a plain array in the SPEC layout.
+/// The hand parameters Λ as a plain array in the layout of docs/DESIGN.md §2.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct HandParams(pub [f64; N_PARAMS]);
 

@@ -1,5 +1,5 @@
 //! Hand shape from 21 joints: the hand-base frame, base vectors and bone lengths, the hand
-//! scale s, and the ground-truth transforms t, α_z, s of the cascade (SPEC §3).
+//! scale s, and the ground-truth transforms t, α_z, s of the cascade (DESIGN.md §2).
 //!
 //! The hand-base frame of a set of joints: origin MMCP; x along W → MMCP; y toward IMCP from
 //! PMCP, made orthogonal to x; z = x × y (out of the back of a right hand). With this choice

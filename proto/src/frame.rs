@@ -42,7 +42,7 @@ impl HintKind {
     pub const BOX: HintKind = HintKind(2);
 }
 
-/// Where the producer believes the hand is (SPEC §4 step 1), tagged by [`HintKind`].
+/// Where the producer believes the hand is (DESIGN.md §3 step 1), tagged by [`HintKind`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("kinehand::HandHint")]
@@ -144,7 +144,7 @@ pub struct GroundTruth {
     pub present: u32,
     /// Written as 0; keeps `joints` free of implicit padding rules.
     pub reserved: u32,
-    /// The 21 joints in camera mm, HANDS 2017 order (SPEC §2).
+    /// The 21 joints in camera mm, HANDS 2017 order (DESIGN.md §1).
     pub joints: WireJoints,
 }
 
@@ -188,7 +188,7 @@ pub struct FrameHeader {
     pub height: u32,
     /// Focal length x, pixels.
     pub fx: f64,
-    /// Focal length y, pixels (positive: y points down, SPEC §2).
+    /// Focal length y, pixels (positive: y points down, DESIGN.md §1).
     pub fy: f64,
     /// Principal point x, pixels.
     pub cx: f64,

@@ -1,5 +1,5 @@
 //! The wire types of kinehand: what producers, the service and consumers exchange over
-//! iceoryx2 shared memory (SPEC §7).
+//! iceoryx2 shared memory (DESIGN.md §5).
 //!
 //! - [`FrameHeader`]: the iceoryx2 *user header* of a frame sample whose payload is the `[u16]`
 //!   depth pixels, row-major, `width × height` of them.
@@ -19,7 +19,7 @@
 //! [`FrameHeader::wire_version`] covers what that check cannot see: the same layout with a
 //! different meaning, answered per frame with [`Status::BAD_FRAME`] / [`Reason::WIRE_VERSION`].
 //!
-//! Conventions (SPEC §2): camera frame x right, y down, z forward, millimetres; timestamps are
+//! Conventions (DESIGN.md §1): camera frame x right, y down, z forward, millimetres; timestamps are
 //! `CLOCK_MONOTONIC` nanoseconds ([`monotonic_ns`]); joints in the HANDS 2017 order
 //! ([`JOINT_NAMES`]).
 //!
@@ -73,10 +73,10 @@ pub const WIRE_VERSION: u32 = 3;
 /// Number of hand joints (HANDS 2017 order, [`JOINT_NAMES`]).
 pub const NUM_JOINTS: usize = 21;
 
-/// Number of hand-model parameters Λ (SPEC §3).
+/// Number of hand-model parameters Λ (DESIGN.md §2).
 pub const NUM_PARAMS: usize = 61;
 
-/// The 21 joints in the HANDS 2017 order of SPEC §2 (T thumb, I index, M middle, R ring,
+/// The 21 joints in the HANDS 2017 order of DESIGN.md §1 (T thumb, I index, M middle, R ring,
 /// P pinky). Mirrors `kinehand_hand::joints`; this crate does not depend on the hand model so
 /// that applications link only iceoryx2 and these types.
 pub const JOINT_NAMES: [&str; NUM_JOINTS] = [

@@ -13,7 +13,7 @@ pub const REASON_TEXT_LEN: usize = 64;
 pub struct StageTimings {
     /// Received by the service → a worker started on it.
     pub queue_ns: u64,
-    /// Localization and pre-processing (SPEC §4).
+    /// Localization and pre-processing (DESIGN.md §3).
     pub preprocess_ns: u64,
     /// The cascade's wall time for the batch this frame was in (shared, not divided).
     pub inference_ns: u64,
@@ -23,7 +23,7 @@ pub struct StageTimings {
     pub total_ns: u64,
 }
 
-/// The payload of a result sample: the service's one answer to one frame (SPEC §7).
+/// The payload of a result sample: the service's one answer to one frame (DESIGN.md §5).
 ///
 /// Size 720 bytes, alignment 8 (pinned by `tests/layout.rs`). Pose fields (`joints` …
 /// `com`) are meaningful only when [`PoseResult::has_pose`] is 1; they are zero otherwise.
@@ -65,9 +65,9 @@ pub struct PoseResult {
     pub batch_size: u32,
     /// Per-stage timings.
     pub timings: StageTimings,
-    /// The 21 joints in camera mm (SPEC §2 order).
+    /// The 21 joints in camera mm (DESIGN.md §1 order).
     pub joints: WireJoints,
-    /// Hand parameters Λ (SPEC §3 order).
+    /// Hand parameters Λ (DESIGN.md §2 order).
     pub params: [f32; NUM_PARAMS],
     /// The cascade's translation t (MMCP − COM), mm.
     pub t: [f32; 3],
@@ -81,7 +81,7 @@ pub struct PoseResult {
     /// a pose and the frame carried [`GroundTruth`](crate::GroundTruth)), else 0.
     pub has_gt_error: u32,
     /// Mean 3D distance of the 21 estimated joints to the frame's ground-truth joints
-    /// (both camera mm, SPEC §2 order), mm; 0 when `has_gt_error` is 0.
+    /// (both camera mm, DESIGN.md §1 order), mm; 0 when `has_gt_error` is 0.
     pub gt_error_mm: f32,
     /// Human-readable reason, UTF-8, NUL-padded ([`PoseResult::reason_text`]).
     pub reason_text: [u8; REASON_TEXT_LEN],

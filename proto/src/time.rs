@@ -1,5 +1,5 @@
 /// `CLOCK_MONOTONIC` in nanoseconds: the one clock of every timestamp that crosses a process
-/// boundary (SPEC §2). `std::time::Instant` is the same clock on Linux but opaque, so it cannot
+/// boundary (DESIGN.md §1). `std::time::Instant` is the same clock on Linux but opaque, so it cannot
 /// travel between processes; rustix reads it through the vDSO without `unsafe`.
 pub fn monotonic_ns() -> u64 {
     let ts = rustix::time::clock_gettime(rustix::time::ClockId::Monotonic);

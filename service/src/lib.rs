@@ -1,4 +1,4 @@
-//! `kinehand-service`: the realtime hand-tracking service (SPEC §7).
+//! `kinehand-service`: the realtime hand-tracking service (DESIGN.md §5).
 //!
 //! Depth frames come in over iceoryx2 shared memory (one frames service per stream), hand
 //! poses go out (one results service per stream, one stats service), every frame answered

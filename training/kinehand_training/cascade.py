@@ -1,4 +1,4 @@
-"""The whole cascade as one module (paper Fig. 3, SPEC §5): BoxNet -> re-crop -> RotNet ->
+"""The whole cascade as one module (paper Fig. 3, DESIGN.md §4): BoxNet -> re-crop -> RotNet ->
 rotate -> ScaleNet -> rescale -> ParamNet, returning Λ (or joints) and t, α_z, s.
 
 `Cascade.forward(x)` takes pre-processed images (B, 176, 176) or (B, 1, 176, 176) and returns

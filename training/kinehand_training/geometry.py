@@ -7,8 +7,8 @@ nothing was measured. In normalized image coordinates (u, v) = (x, y) / (E/2) th
 are exactly those of `grid_sample(..., align_corners=False)`, so every warp here is an affine
 map in cube millimetres, with no rounding to pixels:
 
-- augmentation (SPEC §4): j' = a · Rz(β) · j + τ, the image resampled to match;
-- normalization (SPEC §5): the normalized frame q = Rz(-α) · (p - t) / s, cropped to the
+- augmentation (DESIGN.md §3): j' = a · Rz(β) · j + τ, the image resampled to match;
+- normalization (DESIGN.md §4): the normalized frame q = Rz(-α) · (p - t) / s, cropped to the
   ParamNet window of 128 input pixels (218.2 mm), depths re-centred on t_z and scaled by 1/s.
 
 Every warp samples the source once with the composed transform (crop, rotation, scaling), so
@@ -49,7 +49,7 @@ def bone_sum(joints: Tensor) -> Tensor:
 
 
 def transforms_of(joints: Tensor, mean_bone_sum_mm: float) -> tuple[Tensor, Tensor, Tensor]:
-    """The ground-truth t (B, 3), α_z (B,) and s (B,) of cube-frame joints (SPEC §3)."""
+    """The ground-truth t (B, 3), α_z (B,) and s (B,) of cube-frame joints (DESIGN.md §2)."""
     t = joints[:, MMCP]
     d = joints[:, MTIP] - joints[:, MMCP]
     alpha = torch.atan2(d[:, 1], d[:, 0])
@@ -78,7 +78,7 @@ def wrap(angle: Tensor) -> Tensor:
 def sample_augmentation(
     batch: int, generator: torch.Generator | None = None
 ) -> tuple[Tensor, Tensor, Tensor]:
-    """SPEC §4: scale a ~ N(1, 0.075) clipped to [0.75, 1.25]; in-plane rotation
+    """DESIGN.md §3: scale a ~ N(1, 0.075) clipped to [0.75, 1.25]; in-plane rotation
     β ~ U(-180°, 180°); translation τ ~ N(0, 4 mm) clipped to ±15 mm per axis."""
     a = (1.0 + 0.075 * torch.randn(batch, generator=generator)).clamp(0.75, 1.25)
     beta = (torch.rand(batch, generator=generator) * 2.0 - 1.0) * math.pi

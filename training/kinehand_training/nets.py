@@ -1,9 +1,9 @@
-"""The networks (paper Sec. IV-D, Fig. 4; SPEC §5).
+"""The networks (paper Sec. IV-D, Fig. 4; DESIGN.md §4).
 
 - `BasicCNN`: the small DeepPrior-style network of Box-, Rot-, ScaleNet and the CNN ParamNet:
   three convolutions with max pooling, two fully connected layers, a linear output; ReLU
   units, weights U(-2/√m, 2/√m) with m the layer's fan-in (the paper's initialization),
-  biases 0. The sizes are set for this project's CPU budget (SPEC §8: the whole cascade at
+  biases 0. The sizes are set for this project's CPU budget (DESIGN.md §6: the whole cascade at
   800+ frames/s on two cores): C8 5×5, P2, C8 3×3, P2, C8 3×3, P2, FC 512, FC 512, OUT.
 - `PatchCNN`: the same kind of network (convolutions with ReLU, two fully connected layers,
   a linear output, the paper's initialization) laid out for this CPU's latency: the input is

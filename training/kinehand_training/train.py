@@ -1,4 +1,5 @@
-"""Stage-wise training of a cascade variant and its TorchScript export (paper Sec. IV, SPEC §5).
+"""Stage-wise training of a cascade variant and its TorchScript export (paper Sec. IV,
+docs/DESIGN.md §4).
 
     python -m kinehand_training.train --data DIR --out DIR [--kind variable|fixed|direct]
         [--net cnn|pcnn|resnet] [--aux-net cnn|pcnn] [--stages box,rot,scale|none]
@@ -8,7 +9,7 @@
 The four networks are trained one after another, the earlier ones frozen: BoxNet on t,
 RotNet on α_z (wrap-aware loss 2·(1 - cos Δα)), ScaleNet on s, the ParamNet on
 L_joint = ½ Σ‖j_est - j_gt‖² (in the normalized frame, mm²) plus CONSTR_WEIGHT · L_constr.
-Every sample is augmented online (SPEC §4). `--from` takes the trained Box/Rot/ScaleNet of
+Every sample is augmented online (DESIGN.md §3). `--from` takes the trained Box/Rot/ScaleNet of
 another run (the variants of the paper's tables share one normalization cascade).
 
 The run folder holds `checkpoint.pt` (written every `--checkpoint-every` steps and at each
@@ -340,8 +341,8 @@ class Trainer:
             "seed": args.seed,
             "seconds": self.state["seconds"],
             "final_loss": self.state["final_loss"],
-            "augmentation": "SPEC §4: scale N(1,0.075) in [0.75,1.25], rotation U(-180°,180°), "
-            "translation N(0,4 mm) in ±15 mm per axis",
+            "augmentation": "DESIGN.md §3: scale N(1,0.075) in [0.75,1.25], "
+            "rotation U(-180°,180°), translation N(0,4 mm) in ±15 mm per axis",
             "constr_weight_mm2_per_rad2": args.constr_weight if args.kind != "direct" else 0.0,
             "threads": args.threads,
         }
@@ -419,7 +420,7 @@ def main(argv: list[str] | None = None) -> None:
         default=CONSTR_WEIGHT,
         help="weight of L_constr in mm²/rad² (ParamNet of the hand-model kinds)",
     )
-    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (SPEC: 1e-4)")
+    p.add_argument("--lr", type=float, default=1e-4, help="Adam learning rate (the paper: 1e-4)")
     p.add_argument("--lr-decay", default="none", choices=("none", "cosine"))
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--crop-px", type=int, default=64)

@@ -10,12 +10,11 @@ use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use kinehand_data::readers::intrinsics_of;
-use kinehand_data::shards::{ShardSample, ShardWriter};
+use kinehand_data::shards::{SampleBuilder, ShardSample, ShardWriter};
 use kinehand_depth::localize::{LocalizeConfig, Localizer};
 use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_depth::Intrinsics;
 use kinehand_hand::params::HandParams;
-use kinehand_hand::shape::ground_truth_transforms;
 use kinehand_synth::{ArmPose, FrameSampler, Population, SynthConfig, SynthFrame, Synthesizer};
 use nalgebra::Vector3;
 use rayon::prelude::*;
@@ -354,9 +353,7 @@ fn synth(args: SynthArgs) -> Result<()> {
 struct Worker {
     synth: Synthesizer,
     frame: SynthFrame,
-    localizer: Localizer,
-    pre: Preprocessor,
-    crop: Crop,
+    builder: SampleBuilder,
 }
 
 impl Worker {
@@ -364,9 +361,7 @@ impl Worker {
         Ok(Worker {
             synth: Synthesizer::new(config.clone())?,
             frame: SynthFrame::empty(intrinsics),
-            localizer: Localizer::new(LocalizeConfig::default()),
-            pre: Preprocessor::new(cube),
-            crop: Crop::new(cube),
+            builder: SampleBuilder::new(cube),
         })
     }
 
@@ -395,28 +390,15 @@ impl Worker {
                 .synth_frame_into(subject, frame_seed, index, &mut self.frame)?,
         }
         let f = &self.frame;
-        // The training-time centre: from the labels, as the paper does.
-        let com = self
-            .localizer
-            .centre_from_joints(&f.frame, &f.joints)
-            .with_context(|| {
-                format!("subject {subject}, frame seed {frame_seed}, frame {index}")
-            })?;
-        self.pre.run(&f.frame, &com, &mut self.crop)?;
-        let geo = &self.crop.geometry;
-        let joints_cube = f.joints.map(|j| geo.camera_to_cube(&j));
-        let gt = ground_truth_transforms(&joints_cube, &Vector3::zeros(), reference);
-        let r = geo.r_cam.matrix();
-        Ok(ShardSample {
-            image: self.crop.image.clone(),
-            joints_cube: joints_cube.map(|j| [j.x as f32, j.y as f32, j.z as f32]),
-            com: [com.x as f32, com.y as f32, com.z as f32],
-            r_cam: [0, 1, 2].map(|i| [0, 1, 2].map(|j| r[(i, j)] as f32)),
-            subject: subject_id,
-            t: [gt.t_mm.x as f32, gt.t_mm.y as f32, gt.t_mm.z as f32],
-            alpha_z: gt.alpha_z_rad as f32,
-            scale: gt.scale as f32,
-            params: Some(f.params.0.map(|v| v as f32)),
-        })
+        self.builder
+            .build(
+                &f.frame,
+                &f.joints,
+                &f.joints,
+                subject_id,
+                Some(&f.params),
+                reference,
+            )
+            .with_context(|| format!("subject {subject}, frame seed {frame_seed}, frame {index}"))
     }
 }

@@ -28,13 +28,11 @@ use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
 use kinehand_data::readers::{open_dataset, open_dataset_with_labels, DatasetReader, ReadError};
-use kinehand_data::shards::{ShardSample, ShardWriter};
-use kinehand_depth::localize::{LocalizeConfig, Localizer};
-use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
+use kinehand_data::shards::{SampleBuilder, SampleError, ShardSample, ShardWriter};
+use kinehand_depth::preprocess::CubeConfig;
 use kinehand_depth::Intrinsics;
 use kinehand_hand::prelude::*;
-use kinehand_hand::shape::{ground_truth_transforms, total_bone_length};
-use nalgebra::Vector3;
+use kinehand_hand::shape::total_bone_length;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::ops::Range;
@@ -417,18 +415,14 @@ enum Outcome {
 /// One thread's localizer and pre-processor over the shared reader.
 struct Worker<'a> {
     reader: &'a dyn DatasetReader,
-    localizer: Localizer,
-    pre: Preprocessor,
-    crop: Crop,
+    builder: SampleBuilder,
 }
 
 impl<'a> Worker<'a> {
     fn new(reader: &'a dyn DatasetReader, cube: CubeConfig) -> Self {
         Worker {
             reader,
-            localizer: Localizer::new(LocalizeConfig::default()),
-            pre: Preprocessor::new(cube),
-            crop: Crop::new(cube),
+            builder: SampleBuilder::new(cube),
         }
     }
 
@@ -448,28 +442,21 @@ impl<'a> Worker<'a> {
             // Reader errors name the frame or its file themselves.
             Err(e) => return Outcome::Skipped(Skip::ImageUnreadable, e.to_string()),
         };
-        // The training-time centre: from the labelled points, as the paper does.
-        let com = match self.localizer.centre_from_joints(&f.frame, &f.points) {
-            Ok(c) => c,
-            Err(e) => return Outcome::Skipped(Skip::Localization, format!("frame {i}: {e}")),
-        };
-        if let Err(e) = self.pre.run(&f.frame, &com, &mut self.crop) {
-            return Outcome::Skipped(Skip::Preprocess, format!("frame {i}: {e}"));
-        }
-        let geo = &self.crop.geometry;
-        let joints_cube = joints.map(|j| geo.camera_to_cube(&j));
-        let gt = ground_truth_transforms(&joints_cube, &Vector3::zeros(), reference);
-        let r = geo.r_cam.matrix();
-        Outcome::Sample(Box::new(ShardSample {
-            image: self.crop.image.clone(),
-            joints_cube: joints_cube.map(|j| [j.x as f32, j.y as f32, j.z as f32]),
-            com: [com.x as f32, com.y as f32, com.z as f32],
-            r_cam: [0, 1, 2].map(|i| [0, 1, 2].map(|j| r[(i, j)] as f32)),
+        match self.builder.build(
+            &f.frame,
+            &f.points,
+            joints,
             subject,
-            t: [gt.t_mm.x as f32, gt.t_mm.y as f32, gt.t_mm.z as f32],
-            alpha_z: gt.alpha_z_rad as f32,
-            scale: gt.scale as f32,
-            params: Some(params.0.map(|v| v as f32)),
-        }))
+            Some(params),
+            reference,
+        ) {
+            Ok(sample) => Outcome::Sample(Box::new(sample)),
+            Err(e @ SampleError::Localization(_)) => {
+                Outcome::Skipped(Skip::Localization, format!("frame {i}: {e}"))
+            }
+            Err(e @ SampleError::Preprocess(_)) => {
+                Outcome::Skipped(Skip::Preprocess, format!("frame {i}: {e}"))
+            }
+        }
     }
 }
