@@ -6,7 +6,9 @@
 
 use clap::{Parser, Subcommand};
 
+mod args;
 mod commands;
+mod live;
 mod plot;
 
 #[derive(Parser)]

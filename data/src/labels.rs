@@ -179,6 +179,62 @@ fn parse_count(path: &Path, line: usize, text: &str) -> Result<usize> {
     })
 }
 
+/// The 21 model joints (camera mm) of a range of labelled frames, and where they came from.
+#[derive(Debug, Clone)]
+pub enum ModelJoints {
+    /// The labels are the 21 joints (MSRA, HANDS 2017): taken as they are.
+    Labelled(Vec<kinehand_hand::fkine::Joints>),
+    /// FKINE of the hand model fitted to the labels by inverse kinematics, one shape for all
+    /// the frames (NYU, ICVL), with the fit's mean residual.
+    Fitted {
+        joints: Vec<kinehand_hand::fkine::Joints>,
+        mean_residual_mm: f64,
+    },
+}
+
+impl ModelJoints {
+    /// The joints, however they were found.
+    pub fn joints(&self) -> &[kinehand_hand::fkine::Joints] {
+        match self {
+            ModelJoints::Labelled(j) | ModelJoints::Fitted { joints: j, .. } => j,
+        }
+    }
+}
+
+/// The 21 model joints of `frames` of `labels` (what the live replay sends as ground truth
+/// and `data prepare` trains on): the labels where they are the joints, else the hand model
+/// fitted to them (one shape over the frames, limits enforced).
+pub fn model_joints(
+    labels: &Labels,
+    frames: std::ops::Range<usize>,
+) -> kinehand_hand::error::Result<ModelJoints> {
+    use kinehand_hand::prelude::*;
+    let map = labels.format.joint_map();
+    if let Some(idx) = map.label_of_each_joint() {
+        return Ok(ModelJoints::Labelled(
+            frames
+                .map(|i| {
+                    let pts = labels.frame(i);
+                    idx.map(|j| pts[j])
+                })
+                .collect(),
+        ));
+    }
+    let model = HandModel::default();
+    let fitter = Fitter::new(&model, &map, IkConfig::default());
+    let (mut targets, mut buf) = (Vec::new(), Vec::new());
+    for i in frames {
+        map.targets_into(labels.frame(i), &mut buf);
+        targets.extend_from_slice(&buf);
+    }
+    let fit = fitter.fit_frames(&targets, &ShapeMode::Shared)?;
+    let mean_residual_mm = fit.residuals_mm.iter().sum::<f64>() / fit.residuals_mm.len() as f64;
+    Ok(ModelJoints::Fitted {
+        joints: fit.params.iter().map(|p| model.fkine(p)).collect(),
+        mean_residual_mm,
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -111,3 +111,44 @@ fn draw_line(img: &mut RgbImage, a: &Vector2<f64>, b: &Vector2<f64>, c: Rgb<u8>)
         put(img, p.x.round() as i64, p.y.round() as i64, c);
     }
 }
+
+/// The estimated joints (camera mm) as a skeleton with the labels as white crosses; without
+/// an estimate, the labels as [`draw_labels`] draws them (`kinehand view` and the demo's
+/// snapshots).
+pub fn draw_estimate(
+    img: &mut image::RgbImage,
+    format: kinehand_hand::joint_map::DatasetFormat,
+    points: &[nalgebra::Vector3<f64>],
+    estimate: Option<&kinehand_hand::fkine::Joints>,
+    to_px: impl Fn(&nalgebra::Vector3<f64>) -> Vector2<f64>,
+) {
+    match estimate {
+        Some(joints) => {
+            draw_skeleton(img, &joints.map(|j| to_px(&j)));
+            let px: Vec<Vector2<f64>> = points.iter().map(&to_px).collect();
+            draw_points(img, &px, Rgb([255, 255, 255]));
+        }
+        None => draw_labels(img, format, points, to_px),
+    }
+}
+
+/// Labels as a skeleton where the dataset has all 21 joints, else as crosses.
+pub fn draw_labels(
+    img: &mut image::RgbImage,
+    format: kinehand_hand::joint_map::DatasetFormat,
+    points: &[nalgebra::Vector3<f64>],
+    to_px: impl Fn(&nalgebra::Vector3<f64>) -> Vector2<f64>,
+) {
+    let map = format.joint_map();
+    if map.entries.len() == 21 {
+        let mut joints = [Vector2::zeros(); 21];
+        for e in &map.entries {
+            let (j, _) = e.model[0];
+            joints[j.index()] = to_px(&points[e.dataset[0].0]);
+        }
+        draw_skeleton(img, &joints);
+    } else {
+        let px: Vec<Vector2<f64>> = points.iter().map(&to_px).collect();
+        draw_points(img, &px, Rgb([255, 60, 60]));
+    }
+}

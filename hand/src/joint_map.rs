@@ -89,6 +89,21 @@ pub struct JointMap {
 }
 
 impl JointMap {
+    /// For a dataset whose labels are the 21 joints (one label per model joint, weight 1): the
+    /// label index of each model joint, in HANDS 2017 order; `None` when some model joint is
+    /// not one label (NYU, ICVL).
+    pub fn label_of_each_joint(&self) -> Option<[usize; 21]> {
+        let mut out = [usize::MAX; 21];
+        for e in &self.entries {
+            if let ([(joint, w)], [(label, v)]) = (e.model.as_slice(), e.dataset.as_slice()) {
+                if *w == 1.0 && *v == 1.0 {
+                    out[joint.index()] = *label;
+                }
+            }
+        }
+        out.iter().all(|&i| i != usize::MAX).then_some(out)
+    }
+
     pub fn dataset_points(&self) -> usize {
         self.dataset_names.len()
     }

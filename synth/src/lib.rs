@@ -77,6 +77,8 @@
 /// Typed errors.
 pub mod error;
 /// Sensor noise model and background (wall, body).
+/// Smooth motion between key poses (the live tools' synthetic camera).
+pub mod motion;
 pub mod noise;
 /// Capsule depth renderer with a reusable z-buffer.
 pub mod render;
@@ -253,26 +255,56 @@ impl Synthesizer {
         index: u64,
         out: &mut SynthFrame,
     ) -> Result<()> {
-        let seed = self.config.seed;
-        let joints = self.sampler.model().fkine(params);
-        let shape = params.shape();
-        self.renderer.render_with_arm(&joints, &shape, arm)?;
-        let parts = [seed, u64::from(subject), frame_seed, index];
-        if let Some(bg) = &self.config.noise.background {
-            let mut rng =
-                SynthRng::from_parts(&[stream::BACKGROUND, parts[0], parts[1], parts[2], parts[3]]);
-            let scene = Background::sample(bg, &joints, self.renderer.forearm_end(), &mut rng);
-            scene.composite(self.renderer.image_mut());
-        }
+        let parts = [self.config.seed, u64::from(subject), frame_seed, index];
+        let background = self.config.noise.background;
         let mut rng =
             SynthRng::from_parts(&[stream::NOISE, parts[0], parts[1], parts[2], parts[3]]);
-        self.noise
-            .apply(self.renderer.image(), &mut rng, &mut out.frame);
-        out.joints = joints;
-        out.params = *params;
+        self.render_scene_into(
+            params,
+            arm,
+            |joints, forearm_end| {
+                let bg = background.as_ref()?;
+                let mut rng = SynthRng::from_parts(&[
+                    stream::BACKGROUND,
+                    parts[0],
+                    parts[1],
+                    parts[2],
+                    parts[3],
+                ]);
+                Some(Background::sample(bg, joints, forearm_end, &mut rng))
+            },
+            &mut rng,
+            out,
+        )?;
         out.subject = subject;
         out.frame_seed = frame_seed;
         out.index = index;
+        Ok(())
+    }
+
+    /// The renderer's part of every frame: the hand Λ (camera frame) with the forearm at
+    /// `arm`; then the scene `scene` returns for the hand's joints and forearm end (none:
+    /// the hand alone) composited behind it; then the sensor noise drawn from `rng`.
+    /// [`Synthesizer::render_into`] picks the scene and the noise draws from the frame's
+    /// identity; a caller with a scene of its own (the live tools' loop in front of one fixed
+    /// wall) passes both. Sets `out.frame`, `out.joints` and `out.params`.
+    pub fn render_scene_into(
+        &mut self,
+        params: &HandParams,
+        arm: &ArmPose,
+        scene: impl FnOnce(&Joints, Option<Vector3<f64>>) -> Option<Background>,
+        rng: &mut SynthRng,
+        out: &mut SynthFrame,
+    ) -> Result<()> {
+        let joints = self.sampler.model().fkine(params);
+        let shape = params.shape();
+        self.renderer.render_with_arm(&joints, &shape, arm)?;
+        if let Some(scene) = scene(&joints, self.renderer.forearm_end()) {
+            scene.composite(self.renderer.image_mut());
+        }
+        self.noise.apply(self.renderer.image(), rng, &mut out.frame);
+        out.joints = joints;
+        out.params = *params;
         Ok(())
     }
 }

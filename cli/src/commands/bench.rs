@@ -11,13 +11,10 @@
 //! It ends with `sustained F FPS, p50 A ms, p99 B ms, max C ms, lost L, late K` for the
 //! (last) rate.
 
-use super::camera::{
-    check_rate, check_seconds, stop_on_signals, FrameLoop, FrameSender, Limits, Pace, SendReport,
-    SynthLoopArgs,
-};
-use super::demo::CONNECT_PAUSE;
-use super::service::{cpu_seconds, resolve_model, ServiceArgs, ServiceProcess};
-use super::watch::Tally;
+use crate::args::{check_rate, check_seconds, SynthLoopArgs};
+use crate::live::Tally;
+use crate::live::{cpu_seconds, resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
+use crate::live::{stop_on_signals, FrameLoop, FrameSender, Limits, Pace, SendReport};
 use crate::plot::{plot_latency, LatencyPoint};
 use anyhow::{bail, ensure, Context, Result};
 use clap::Args;

@@ -5,11 +5,10 @@
 //! latency percentiles, statuses, the error against ground truth) and writes PNG snapshots:
 //! the depth frame in grey, the service's estimated skeleton, the ground truth as crosses.
 
-use super::camera::{
-    check_rate, check_seconds, stop_on_signals, FrameLoop, FrameSender, Limits, Pace, SynthLoopArgs,
-};
-use super::service::{resolve_model, ServiceArgs, ServiceProcess};
-use super::watch::Watcher;
+use crate::args::{check_rate, check_seconds, SynthLoopArgs};
+use crate::live::Watcher;
+use crate::live::{resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
+use crate::live::{stop_on_signals, FrameLoop, FrameSender, Limits, Pace};
 use anyhow::{ensure, Context, Result};
 use clap::Args;
 use kinehand_client::prelude::*;
@@ -50,9 +49,6 @@ pub struct DemoArgs {
 
 /// After the camera stops, answers still on their way are waited for this long at most.
 const GRACE: Duration = Duration::from_secs(2);
-/// New iceoryx2 ports connect in the background; the camera starts after this pause so its
-/// first frames do not race the connection.
-pub const CONNECT_PAUSE: Duration = Duration::from_millis(200);
 
 pub fn run(args: DemoArgs) -> Result<()> {
     check_seconds("--seconds", args.seconds)?;
@@ -235,7 +231,7 @@ fn snapshot(
         (f64::from(ch) * s).round() as u32,
         image::imageops::FilterType::Nearest,
     );
-    super::view::draw(
+    kinehand_data::picture::draw_estimate(
         &mut img,
         DatasetFormat::Hands17,
         &truth,

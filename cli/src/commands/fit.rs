@@ -1,8 +1,8 @@
 //! `kinehand fit`: inverse kinematics over a label file, a residual table per joint, and the
 //! closing summary line.
 
-use super::Format;
-use anyhow::{bail, Context, Result};
+use crate::args::{parse_subjects, Format};
+use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
 use kinehand_data::read_labels;
 use kinehand_hand::anatomy::ShapeBounds;
@@ -66,40 +66,6 @@ pub struct FitArgs {
     /// Write Λ per frame, the shapes and the statistics as JSON.
     #[arg(long)]
     out: Option<PathBuf>,
-}
-
-/// Parse `a..b,c..d` into ranges covering frames in order.
-pub fn parse_subjects(text: &str, frames: usize) -> Result<Vec<std::ops::Range<usize>>> {
-    let mut out = Vec::new();
-    for part in text.split(',') {
-        let (a, b) = part
-            .trim()
-            .split_once("..")
-            .with_context(|| format!("subject range '{part}' is not of the form START..END"))?;
-        let a: usize = a
-            .trim()
-            .parse()
-            .with_context(|| format!("bad start in '{part}'"))?;
-        let b: usize = b
-            .trim()
-            .parse()
-            .with_context(|| format!("bad end in '{part}'"))?;
-        if a >= b || b > frames {
-            bail!("subject range {a}..{b} is empty or outside the {frames} frames");
-        }
-        if let Some(prev) = out.last() {
-            let prev: &std::ops::Range<usize> = prev;
-            if a < prev.end {
-                bail!(
-                    "subject range {a}..{b} overlaps {}..{}",
-                    prev.start,
-                    prev.end
-                );
-            }
-        }
-        out.push(a..b);
-    }
-    Ok(out)
 }
 
 #[derive(Serialize)]

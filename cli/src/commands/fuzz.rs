@@ -12,9 +12,9 @@
 //! `fuzz: N sent, N answered (ok A, no-hand B, bad-frame C, late D, model-error E), lost 0, panics 0, service alive, T s`.
 //! A panic is a result whose reason says one was caught, or a service log line saying so.
 
-use super::camera::{FrameLoop, SynthLoopArgs};
-use super::demo::CONNECT_PAUSE;
-use super::service::{resolve_model, ServiceArgs, ServiceProcess};
+use crate::args::SynthLoopArgs;
+use crate::live::FrameLoop;
+use crate::live::{resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
 use anyhow::{bail, ensure, Context, Result};
 use clap::Args;
 use kinehand_client::prelude::*;
@@ -66,7 +66,7 @@ struct Bases {
 impl Bases {
     fn render() -> Result<Bases> {
         let args = SynthLoopArgs {
-            camera: super::Format::Hands17,
+            camera: crate::args::Format::Hands17,
             seed: 2,
             subject: 0,
             motion_seed: 0,

@@ -6,9 +6,9 @@
 //! producer's and consumer's segments are all there by then; before the first frame when the
 //! run is shorter), peak and end over the rest of the run.
 
-use super::camera::{stop_on_signals, FrameLoop, FrameSender, Limits, Pace, SynthLoopArgs};
-use super::demo::CONNECT_PAUSE;
-use super::service::{resolve_model, ServiceArgs, ServiceProcess};
+use crate::args::SynthLoopArgs;
+use crate::live::{resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
+use crate::live::{stop_on_signals, FrameLoop, FrameSender, Limits, Pace};
 use anyhow::{ensure, Context, Result};
 use clap::Args;
 use kinehand_client::prelude::*;

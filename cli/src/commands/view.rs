@@ -4,11 +4,10 @@
 //! estimator the service runs): the estimated skeleton is drawn, the labels as crosses, and
 //! the mean error over the dataset's mapped joints is printed.
 
-use super::Format;
+use crate::args::Format;
 use anyhow::{Context, Result};
 use clap::{Args, ValueEnum};
-use image::Rgb;
-use kinehand_data::picture::{crop_picture, depth_picture, draw_points, draw_skeleton};
+use kinehand_data::picture::{crop_picture, depth_picture, draw_estimate};
 use kinehand_data::readers::open_dataset;
 use kinehand_data::shards::{read_shard, shard_indices};
 use kinehand_depth::localize::{LocalizeConfig, Localizer};
@@ -119,7 +118,7 @@ pub fn run(args: ViewArgs) -> Result<()> {
             let g = crop.geometry.cube_to_grid(&crop.geometry.camera_to_cube(p));
             Vector2::new(g.x * s, g.y * s)
         };
-        draw(
+        draw_estimate(
             &mut img,
             format,
             &sample.points,
@@ -129,7 +128,7 @@ pub fn run(args: ViewArgs) -> Result<()> {
         img
     } else {
         let mut img = depth_picture(frame, None);
-        draw(
+        draw_estimate(
             &mut img,
             format,
             &sample.points,
@@ -216,7 +215,7 @@ fn view_shard(args: &ViewArgs, dir: &std::path::Path) -> Result<()> {
         let g = crop.geometry.cube_to_grid(&crop.geometry.camera_to_cube(p));
         Vector2::new(g.x * s, g.y * s)
     };
-    draw(
+    draw_estimate(
         &mut img,
         DatasetFormat::Hands17,
         &joints,
@@ -235,44 +234,4 @@ fn view_shard(args: &ViewArgs, dir: &std::path::Path) -> Result<()> {
         sample.subject
     );
     Ok(())
-}
-
-/// The estimated joints (camera mm) as a skeleton with the labels as white crosses; without
-/// an estimate, the labels as [`overlay`] draws them. `demo` draws its snapshots with it.
-pub(crate) fn draw(
-    img: &mut image::RgbImage,
-    format: DatasetFormat,
-    points: &[Vector3<f64>],
-    estimate: Option<&Joints>,
-    to_px: impl Fn(&Vector3<f64>) -> Vector2<f64>,
-) {
-    match estimate {
-        Some(joints) => {
-            draw_skeleton(img, &joints.map(|j| to_px(&j)));
-            let px: Vec<Vector2<f64>> = points.iter().map(&to_px).collect();
-            draw_points(img, &px, Rgb([255, 255, 255]));
-        }
-        None => overlay(img, format, points, to_px),
-    }
-}
-
-/// Labels as a skeleton where the dataset has all 21 joints, else as crosses.
-fn overlay(
-    img: &mut image::RgbImage,
-    format: DatasetFormat,
-    points: &[Vector3<f64>],
-    to_px: impl Fn(&Vector3<f64>) -> Vector2<f64>,
-) {
-    let map = format.joint_map();
-    if map.entries.len() == 21 {
-        let mut joints = [Vector2::zeros(); 21];
-        for e in &map.entries {
-            let (j, _) = e.model[0];
-            joints[j.index()] = to_px(&points[e.dataset[0].0]);
-        }
-        draw_skeleton(img, &joints);
-    } else {
-        let px: Vec<Vector2<f64>> = points.iter().map(&to_px).collect();
-        draw_points(img, &px, Rgb([255, 60, 60]));
-    }
 }

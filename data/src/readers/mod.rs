@@ -203,6 +203,18 @@ pub fn open_dataset(format: DatasetFormat, root: &Path) -> Result<Box<dyn Datase
     })
 }
 
+/// [`open_dataset`], or [`open_dataset_with_labels`] when a label file is given.
+pub fn open_dataset_from(
+    format: DatasetFormat,
+    root: &Path,
+    labels: Option<&Path>,
+) -> Result<Box<dyn DatasetReader>> {
+    match labels {
+        Some(l) => open_dataset_with_labels(format, root, l),
+        None => open_dataset(format, root),
+    }
+}
+
 /// Opens a dataset with a label file given apart from its folder: the images (and NYU's
 /// `test_list.txt`, MSRA's `*_depth.bin`) are looked up in `root` as by [`open_dataset`], the
 /// labels read from `labels` instead of the file that `root` would give.

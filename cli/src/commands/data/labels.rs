@@ -45,7 +45,7 @@ pub struct LabelsArgs {
     frame_seed: u64,
     /// With --seed: whose hands (adults or children-to-adults).
     #[arg(long, value_enum, default_value = "adults")]
-    population: super::data::PopulationArg,
+    population: crate::args::PopulationArg,
     /// The per-frame Λ of a `kinehand fit --out` report (e.g. the NYU fit: real poses and
     /// shapes), one subject per subject range of that fit.
     #[arg(long)]

@@ -22,12 +22,11 @@
 //! range, or whose localization or pre-processing fails are skipped and counted by reason (on
 //! stdout and in `prepare.json`); a run that writes no frame at all is an error.
 
-use super::fit::parse_subjects;
-use super::Format;
+use crate::args::{parse_range, parse_subjects, Format};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use kinehand_data::readers::{open_dataset, open_dataset_with_labels, DatasetReader, ReadError};
+use kinehand_data::readers::{open_dataset_from, DatasetReader, ReadError};
 use kinehand_data::shards::{SampleBuilder, SampleError, ShardSample, ShardWriter};
 use kinehand_depth::preprocess::CubeConfig;
 use kinehand_depth::Intrinsics;
@@ -36,7 +35,7 @@ use kinehand_hand::shape::total_bone_length;
 use rayon::prelude::*;
 use serde::Serialize;
 use std::ops::Range;
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::Instant;
 
 #[derive(Args)]
@@ -157,63 +156,17 @@ struct PrepareManifest {
     seconds: f64,
 }
 
-/// Parses `START..END` (half-open, within `len` frames).
-pub(crate) fn parse_range(text: &str, len: usize) -> Result<Range<usize>> {
-    let (a, b) = text
-        .trim()
-        .split_once("..")
-        .with_context(|| format!("--frames '{text}' is not of the form START..END"))?;
-    let a: usize = a
-        .trim()
-        .parse()
-        .with_context(|| format!("bad start in --frames '{text}'"))?;
-    let b: usize = b
-        .trim()
-        .parse()
-        .with_context(|| format!("bad end in --frames '{text}'"))?;
-    if a >= b || b > len {
-        bail!("--frames {a}..{b} is empty or outside the dataset's {len} frames");
-    }
-    Ok(a..b)
-}
-
-/// For datasets whose labels are the 21 joints (one label per model joint): the label index
-/// of each model joint, in HANDS 2017 order.
-pub(crate) fn label_of_each_joint(map: &JointMap) -> Option<[usize; 21]> {
-    let mut out = [usize::MAX; 21];
-    for e in &map.entries {
-        if let ([(joint, w)], [(label, v)]) = (e.model.as_slice(), e.dataset.as_slice()) {
-            if *w == 1.0 && *v == 1.0 {
-                out[joint.index()] = *label;
-            }
-        }
-    }
-    out.iter().all(|&i| i != usize::MAX).then_some(out)
-}
-
-/// A dataset folder's reader, with its default or the given label file.
-pub(crate) fn open_reader(
-    format: DatasetFormat,
-    root: &Path,
-    labels: Option<&Path>,
-) -> Result<Box<dyn DatasetReader>> {
-    match labels {
-        Some(l) => open_dataset_with_labels(format, root, l),
-        None => open_dataset(format, root),
-    }
-    .with_context(|| {
-        format!(
-            "cannot open the {} dataset at {}",
-            format.name(),
-            root.display()
-        )
-    })
-}
-
 pub fn run(args: PrepareArgs) -> Result<()> {
     let start = Instant::now();
     let format: DatasetFormat = args.format.into();
-    let reader = open_reader(format, &args.root, args.labels.as_deref())?;
+    let reader =
+        open_dataset_from(format, &args.root, args.labels.as_deref()).with_context(|| {
+            format!(
+                "cannot open the {} dataset at {}",
+                format.name(),
+                args.root.display()
+            )
+        })?;
     let len = reader.len();
     let frames = match &args.frames {
         Some(t) => parse_range(t, len)?,
@@ -224,7 +177,7 @@ pub fn run(args: PrepareArgs) -> Result<()> {
         None => std::iter::once(0..len).collect(),
     };
     let map = format.joint_map();
-    let from_labels = label_of_each_joint(&map);
+    let from_labels = map.label_of_each_joint();
     let model = HandModel::default();
     let fitter = Fitter::new(&model, &map, IkConfig::default());
     let labels = reader.labels();

@@ -109,6 +109,10 @@ const LOG_TAIL_LINES: usize = 30;
 const READY_TIMEOUT: Duration = Duration::from_secs(180);
 const STOP_TIMEOUT: Duration = Duration::from_secs(20);
 
+/// How long a tool waits after opening its ports before it sends, so that iceoryx2 has
+/// connected them to the service's (a frame sent before that is not lost, only early).
+pub const CONNECT_PAUSE: Duration = Duration::from_millis(200);
+
 /// A running `kinehand-service`.
 pub struct ServiceProcess {
     child: Option<Child>,

@@ -3,9 +3,12 @@
 //! `synth` renders synthetic subjects (subject k of seed S is the same hand in every call;
 //! the frame seed varies poses, views and noise) and runs every frame through the same
 //! localization and pre-processing the service uses. `prepare` does the same for a real
-//! dataset's frames, with Λ fitted to its labels (see [`super::prepare`]).
+//! dataset's frames, with Λ fitted to its labels (see [`prepare`]).
 
-use super::Format;
+pub mod labels;
+pub mod prepare;
+
+use crate::args::{Format, PopulationArg};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -15,7 +18,7 @@ use kinehand_depth::localize::{LocalizeConfig, Localizer};
 use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_depth::Intrinsics;
 use kinehand_hand::params::HandParams;
-use kinehand_synth::{ArmPose, FrameSampler, Population, SynthConfig, SynthFrame, Synthesizer};
+use kinehand_synth::{ArmPose, FrameSampler, SynthConfig, SynthFrame, Synthesizer};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -28,12 +31,12 @@ pub enum DataCommand {
     Synth(SynthArgs),
     /// Pre-process a real dataset (NYU, ICVL, MSRA, HANDS 2017) into shards, Λ fitted to its
     /// labels.
-    Prepare(super::prepare::PrepareArgs),
+    Prepare(prepare::PrepareArgs),
     /// A contact sheet: the real NYU frame 1 crop next to synthetic crops, skeletons drawn.
     Sheet(SheetArgs),
     /// Label files in a dataset's convention from hands of known shape (synthetic subjects or
     /// a fit's Λ), to test the fit against the truth.
-    Labels(super::labels::LabelsArgs),
+    Labels(labels::LabelsArgs),
 }
 
 #[derive(Args)]
@@ -113,22 +116,6 @@ impl PosesArg {
     }
 }
 
-/// `--population`.
-#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
-pub enum PopulationArg {
-    Adults,
-    ChildrenToAdults,
-}
-
-impl From<PopulationArg> for Population {
-    fn from(p: PopulationArg) -> Self {
-        match p {
-            PopulationArg::Adults => Population::Adults,
-            PopulationArg::ChildrenToAdults => Population::ChildrenToAdults,
-        }
-    }
-}
-
 /// What `synth` writes beside the shards (`synth.json`).
 #[derive(Serialize)]
 struct SynthManifest {
@@ -159,9 +146,9 @@ struct SynthManifest {
 pub fn run(command: DataCommand) -> Result<()> {
     match command {
         DataCommand::Synth(a) => synth(a),
-        DataCommand::Prepare(a) => super::prepare::run(a),
+        DataCommand::Prepare(a) => prepare::run(a),
         DataCommand::Sheet(a) => sheet(a),
-        DataCommand::Labels(a) => super::labels::run(a),
+        DataCommand::Labels(a) => labels::run(a),
     }
 }
 
@@ -226,7 +213,7 @@ const MAX_SEED: u64 = (i32::MAX as u64) / SUBJECTS_PER_SEED as u64 - 1;
 fn synth(args: SynthArgs) -> Result<()> {
     // The hands: sampled subjects (k of the seed), or given Λ per frame (--from-fit).
     let given = match &args.from_fit {
-        Some(path) => Some(super::labels::fit_params(path)?),
+        Some(path) => Some(labels::fit_params(path)?),
         None => None,
     };
     let (subjects, frames_per_subject) = match &given {

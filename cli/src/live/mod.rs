@@ -1,0 +1,14 @@
+//! The live machinery the live commands (`camera`, `watch`, `demo`, `bench`, `fuzz`, `soak`)
+//! call: the frames to send ([`frames`]), the send loop and its pacing ([`sender`]), the
+//! service as a child process ([`service`]), and the tally of results ([`tally`]). Each command
+//! parses its arguments, calls these and prints.
+
+pub mod frames;
+pub mod sender;
+pub mod service;
+pub mod tally;
+
+pub use frames::FrameLoop;
+pub use sender::{stop_on_signals, AnswerCounter, FrameSender, Limits, Pace, SendReport};
+pub use service::{cpu_seconds, resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
+pub use tally::{Tally, Watcher};
