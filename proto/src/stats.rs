@@ -46,6 +46,29 @@ pub struct LatencySummary {
     pub max_ns: u64,
 }
 
+impl LatencySummary {
+    /// The median, ms.
+    pub fn p50_ms(&self) -> f64 {
+        self.p50_ns as f64 * 1e-6
+    }
+    /// The 99th percentile, ms.
+    pub fn p99_ms(&self) -> f64 {
+        self.p99_ns as f64 * 1e-6
+    }
+    /// The 99.9th percentile, ms.
+    pub fn p999_ms(&self) -> f64 {
+        self.p999_ns as f64 * 1e-6
+    }
+    /// The maximum, ms.
+    pub fn max_ms(&self) -> f64 {
+        self.max_ns as f64 * 1e-6
+    }
+    /// The mean, ms.
+    pub fn mean_ms(&self) -> f64 {
+        self.mean_ns as f64 * 1e-6
+    }
+}
+
 /// Latency summaries per stage (the stages of [`StageTimings`](crate::StageTimings) plus end to
 /// end).
 #[repr(C)]

@@ -106,9 +106,9 @@ impl RateResult {
         format!(
             "sustained {:.1} FPS, p50 {} ms, p99 {} ms, max {} ms, lost {}, late {}",
             self.sustained(),
-            ms(l.map(|l| l.p50)),
-            ms(l.map(|l| l.p99)),
-            ms(l.map(|l| l.max)),
+            ms(l.map(|l| l.p50_ms())),
+            ms(l.map(|l| l.p99_ms())),
+            ms(l.map(|l| l.max_ms())),
             self.lost,
             self.tally.count(Status::LATE)
         )
@@ -125,7 +125,7 @@ impl RateResult {
             self.final_line()
         );
         if let Some(l) = self.tally.latency() {
-            let _ = write!(s, ", p99.9 {:.2} ms", l.p999);
+            let _ = write!(s, ", p99.9 {:.2} ms", l.p999_ms());
         }
         if let Some((mean, worst, _)) = self.tally.gt_error() {
             let _ = write!(
@@ -283,10 +283,10 @@ fn plot(results: &[RateResult], path: &std::path::Path) -> Result<()> {
                 } else {
                     r.measured.fps()
                 },
-                p50_ms: l.p50,
-                p99_ms: l.p99,
-                p999_ms: l.p999,
-                max_ms: l.max,
+                p50_ms: l.p50_ms(),
+                p99_ms: l.p99_ms(),
+                p999_ms: l.p999_ms(),
+                max_ms: l.max_ms(),
             })
         })
         .collect();
@@ -329,10 +329,10 @@ fn table(results: &[RateResult]) -> String {
             r.offered(),
             r.measured.fps(),
             r.sustained(),
-            ms(l.map(|l| l.p50)),
-            ms(l.map(|l| l.p99)),
-            ms(l.map(|l| l.p999)),
-            ms(l.map(|l| l.max)),
+            ms(l.map(|l| l.p50_ms())),
+            ms(l.map(|l| l.p99_ms())),
+            ms(l.map(|l| l.p999_ms())),
+            ms(l.map(|l| l.max_ms())),
             ok,
             late,
             r.tally.received() - ok - late,

@@ -5,19 +5,10 @@
 use anyhow::Result;
 use hdrhistogram::Histogram;
 use kinehand_client::prelude::*;
-use kinehand_proto::STATS_STATUS_SLOTS;
+use kinehand_proto::{LatencySummary, STATS_STATUS_SLOTS};
 use std::fmt::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
-
-/// Latency percentiles, ms.
-#[derive(Debug, Clone, Copy)]
-pub struct LatencyMs {
-    pub p50: f64,
-    pub p99: f64,
-    pub p999: f64,
-    pub max: f64,
-}
 
 /// Counts, latencies and ground-truth errors of received results.
 pub struct Tally {
@@ -78,14 +69,17 @@ impl Tally {
         self.by_status[Stats::out_slot(status)]
     }
 
-    /// Latency of the ok results; `None` when there were none.
-    pub fn latency(&self) -> Option<LatencyMs> {
+    /// Latency of the ok results (capture → received), in the wire's own summary type;
+    /// `None` when there were none.
+    pub fn latency(&self) -> Option<LatencySummary> {
         let h = &self.latency_ns;
-        (!h.is_empty()).then(|| LatencyMs {
-            p50: h.value_at_quantile(0.5) as f64 * 1e-6,
-            p99: h.value_at_quantile(0.99) as f64 * 1e-6,
-            p999: h.value_at_quantile(0.999) as f64 * 1e-6,
-            max: h.max() as f64 * 1e-6,
+        (!h.is_empty()).then(|| LatencySummary {
+            count: h.len(),
+            mean_ns: h.mean() as u64,
+            p50_ns: h.value_at_quantile(0.5),
+            p99_ns: h.value_at_quantile(0.99),
+            p999_ns: h.value_at_quantile(0.999),
+            max_ns: h.max(),
         })
     }
 
@@ -130,7 +124,10 @@ impl Tally {
                 let _ = write!(
                     s,
                     "  latency ms p50 {:.2} p99 {:.2} p99.9 {:.2} max {:.2}",
-                    l.p50, l.p99, l.p999, l.max
+                    l.p50_ms(),
+                    l.p99_ms(),
+                    l.p999_ms(),
+                    l.max_ms()
                 );
             }
             None => s.push_str("  latency: no ok results"),
@@ -173,7 +170,7 @@ impl Tally {
                 let _ = writeln!(
                     s,
                     "  latency (capture → received, ok results): p50 {:.2} ms, p99 {:.2} ms, p99.9 {:.2} ms, max {:.2} ms",
-                    l.p50, l.p99, l.p999, l.max
+                    l.p50_ms(), l.p99_ms(), l.p999_ms(), l.max_ms()
                 );
             }
             None => s.push_str("  latency: no ok results\n"),
