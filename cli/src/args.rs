@@ -88,6 +88,21 @@ pub struct RateArgs {
     pub in_flight: u64,
 }
 
+/// A dataset folder's reader, with its own or the given label file, the error naming both.
+pub fn open_dataset(
+    format: DatasetFormat,
+    root: &std::path::Path,
+    labels: Option<&std::path::Path>,
+) -> Result<Box<dyn kinehand_data::readers::DatasetReader>> {
+    kinehand_data::readers::open_dataset_from(format, root, labels).with_context(|| {
+        format!(
+            "cannot open the {} dataset at {}",
+            format.name(),
+            root.display()
+        )
+    })
+}
+
 /// A dataset folder to replay.
 #[derive(Args, Clone)]
 pub struct ReplaySource {

@@ -21,24 +21,6 @@ use kinehand_tests::process::Proc;
 mod common;
 use common::*;
 
-/// Re-runs this test binary as a helper process: the ignored test `helper` with
-/// `KINEHAND_HELPER_PREFIX` and `env` set.
-fn helper_process(helper: &str, prefix: &str, env: &[(&str, String)]) -> Proc {
-    let mut command = Command::new(std::env::current_exe().expect("test binary"));
-    command
-        .args([
-            "--exact",
-            helper,
-            "--ignored",
-            "--nocapture",
-            "--test-threads",
-            "1",
-        ])
-        .env("KINEHAND_HELPER_PREFIX", prefix)
-        .envs(env.iter().map(|(k, v)| (k, v)));
-    Proc::spawn(helper, command)
-}
-
 /// Not a test: a producer process of stream 0 that sends a frame every 2 ms from sequence
 /// `KINEHAND_HELPER_FIRST` and prints `sent SEQ` after each send; with
 /// `KINEHAND_HELPER_LOAN_AFTER=N` it stops after N frames, loans one more, prints `loaned`

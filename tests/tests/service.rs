@@ -424,24 +424,6 @@ fn two_streams_each_consumer_sees_only_its_stream_in_order() {
     assert_eq!(c1.try_next().unwrap(), None);
 }
 
-/// Re-runs this test binary as a helper process: the ignored test `helper` (`helper_consumer`
-/// or `helper_producer` below) with `KINEHAND_HELPER_PREFIX` and `env` set.
-fn helper_process(helper: &str, prefix: &str, env: &[(&str, String)]) -> Proc {
-    let mut command = Command::new(std::env::current_exe().expect("test binary"));
-    command
-        .args([
-            "--exact",
-            helper,
-            "--ignored",
-            "--nocapture",
-            "--test-threads",
-            "1",
-        ])
-        .env("KINEHAND_HELPER_PREFIX", prefix)
-        .envs(env.iter().map(|(k, v)| (k, v)));
-    Proc::spawn(helper, command)
-}
-
 /// A consumer process of stream 0, its port open (`ready` seen).
 fn consumer_process(prefix: &str) -> Proc {
     let mut p = helper_process("helper_consumer", prefix, &[]);

@@ -237,15 +237,7 @@ impl FrameLoop {
     pub fn replay(args: &ReplaySource) -> Result<FrameLoop> {
         let started = Instant::now();
         let format: DatasetFormat = args.format.into();
-        let reader =
-            kinehand_data::readers::open_dataset_from(format, &args.root, args.labels.as_deref())
-                .with_context(|| {
-                format!(
-                    "cannot open the {} dataset at {}",
-                    format.name(),
-                    args.root.display()
-                )
-            })?;
+        let reader = crate::args::open_dataset(format, &args.root, args.labels.as_deref())?;
         let len = reader.len();
         ensure!(len > 0, "{} holds no labelled frames", args.root.display());
         let range = match &args.frames {

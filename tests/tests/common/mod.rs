@@ -172,3 +172,21 @@ pub fn status_counts(results: &[PoseResult]) -> String {
     }
     s
 }
+
+/// Re-runs the calling test binary as a helper process: its ignored test `helper` (each test
+/// file defines its own `helper_*` bodies) with `KINEHAND_HELPER_PREFIX` and `env` set.
+pub fn helper_process(helper: &str, prefix: &str, env: &[(&str, String)]) -> Proc {
+    let mut command = Command::new(std::env::current_exe().expect("test binary"));
+    command
+        .args([
+            "--exact",
+            helper,
+            "--ignored",
+            "--nocapture",
+            "--test-threads",
+            "1",
+        ])
+        .env("KINEHAND_HELPER_PREFIX", prefix)
+        .envs(env.iter().map(|(k, v)| (k, v)));
+    Proc::spawn(helper, command)
+}

@@ -22,11 +22,11 @@
 //! range, or whose localization or pre-processing fails are skipped and counted by reason (on
 //! stdout and in `prepare.json`); a run that writes no frame at all is an error.
 
-use crate::args::{parse_range, parse_subjects, Format};
+use crate::args::{open_dataset, parse_range, parse_subjects, Format};
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use indicatif::{ProgressBar, ProgressStyle};
-use kinehand_data::readers::{open_dataset_from, DatasetReader, ReadError};
+use kinehand_data::readers::{DatasetReader, ReadError};
 use kinehand_data::shards::{SampleBuilder, SampleError, ShardSample, ShardWriter};
 use kinehand_depth::preprocess::CubeConfig;
 use kinehand_depth::Intrinsics;
@@ -159,14 +159,7 @@ struct PrepareManifest {
 pub fn run(args: PrepareArgs) -> Result<()> {
     let start = Instant::now();
     let format: DatasetFormat = args.format.into();
-    let reader =
-        open_dataset_from(format, &args.root, args.labels.as_deref()).with_context(|| {
-            format!(
-                "cannot open the {} dataset at {}",
-                format.name(),
-                args.root.display()
-            )
-        })?;
+    let reader = open_dataset(format, &args.root, args.labels.as_deref())?;
     let len = reader.len();
     let frames = match &args.frames {
         Some(t) => parse_range(t, len)?,
