@@ -403,10 +403,15 @@ impl FrameHeader {
     /// Rejects a frame whose every pixel is 0: a covered lens or a dead sensor, not a scene
     /// without a hand. Stops at the first non-zero pixel, so normal frames cost little.
     pub fn check_depth(pixels: &[u16]) -> Result<(), BadFrameReason> {
-        if pixels.iter().all(|&p| p == 0) {
-            Err(BadFrameReason::AllZeroDepth)
-        } else {
+        // OR-folded 64 pixels at a time (vector code; a hand-only frame is zero up to the
+        // hand's first row, and the early exit per pixel kept the loop scalar).
+        let mut chunks = pixels.chunks_exact(64);
+        let any = chunks.any(|c| c.iter().fold(0u16, |a, &p| a | p) != 0)
+            || chunks.remainder().iter().any(|&p| p != 0);
+        if any {
             Ok(())
+        } else {
+            Err(BadFrameReason::AllZeroDepth)
         }
     }
 

@@ -45,7 +45,10 @@ pub struct SoakArgs {
 /// What /proc says of the service.
 #[derive(Debug, Clone, Copy)]
 struct Sample {
+    /// VmRSS: everything resident, the libraries' pages and the mapped shared memory too.
     rss_mib: f64,
+    /// RssAnon: the process's own heap and stacks, where a leak would show.
+    anon_mib: f64,
     fds: usize,
     shm: usize,
 }
@@ -53,11 +56,14 @@ struct Sample {
 fn sample(pid: u32) -> Result<Sample> {
     let status = std::fs::read_to_string(format!("/proc/{pid}/status"))
         .with_context(|| format!("cannot read /proc/{pid}/status"))?;
-    let rss_kb: f64 = status
-        .lines()
-        .find_map(|l| l.strip_prefix("VmRSS:"))
-        .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
-        .context("no VmRSS")?;
+    let kb = |key: &str| -> Result<f64> {
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix(key))
+            .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
+            .with_context(|| format!("no {key} in /proc/{pid}/status"))
+    };
+    let (rss_kb, anon_kb) = (kb("VmRSS:")?, kb("RssAnon:")?);
     let fds = std::fs::read_dir(format!("/proc/{pid}/fd"))
         .with_context(|| format!("cannot list /proc/{pid}/fd"))?
         .count();
@@ -70,6 +76,7 @@ fn sample(pid: u32) -> Result<Sample> {
         .collect();
     Ok(Sample {
         rss_mib: rss_kb / 1024.0,
+        anon_mib: anon_kb / 1024.0,
         fds,
         shm: shm.len(),
     })
@@ -155,8 +162,8 @@ pub fn run(args: SoakArgs) -> Result<()> {
                     peak = peak.max(last.rss_mib);
                 }
                 println!(
-                    "minute {minute:.0}: {received} results, ok {ok}, late {late}, rss {:.1} MiB, fds {}, shm {}",
-                    last.rss_mib, last.fds, last.shm
+                    "minute {minute:.0}: {received} results, ok {ok}, late {late}, rss {:.1} MiB (anonymous {:.1}), fds {}, shm {}",
+                    last.rss_mib, last.anon_mib, last.fds, last.shm
                 );
                 next_report += Duration::from_secs(60);
             }
@@ -179,9 +186,12 @@ pub fn run(args: SoakArgs) -> Result<()> {
     service.finish("the service's own summary:", "  ", "soak")?;
     let lost = report.sent.saturating_sub(received);
     println!(
-        "rss growth after the first minute {:+.1} MiB (end − start), {:+.1} MiB (peak − start)",
+        "rss growth after the first minute {:+.1} MiB (end − start), {:+.1} MiB (peak − start); anonymous memory (heap) {:.1} -> {:.1} MiB ({:+.1})",
         end.rss_mib - start.rss_mib,
-        peak - start.rss_mib
+        peak - start.rss_mib,
+        start.anon_mib,
+        end.anon_mib,
+        end.anon_mib - start.anon_mib
     );
     println!(
         "soak: {} min, {} frames, ok {ok}, late {late}, lost {lost}, service rss start {:.1} MiB peak {:.1} MiB end {:.1} MiB, fds {} -> {}, shm {} -> {}",
