@@ -20,8 +20,8 @@ fn histogram() -> Histogram<u64> {
     Histogram::new_with_bounds(1, HIGHEST_NS, 3).expect("valid histogram bounds")
 }
 
-/// Summary numbers of one histogram, ns.
-fn summarize(h: &Histogram<u64>) -> LatencySummary {
+/// Summary numbers of one histogram, ns (all zero for an empty one).
+pub fn summarize(h: &Histogram<u64>) -> LatencySummary {
     if h.is_empty() {
         return LatencySummary::default();
     }

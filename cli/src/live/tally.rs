@@ -72,15 +72,7 @@ impl Tally {
     /// Latency of the ok results (capture → received), in the wire's own summary type;
     /// `None` when there were none.
     pub fn latency(&self) -> Option<LatencySummary> {
-        let h = &self.latency_ns;
-        (!h.is_empty()).then(|| LatencySummary {
-            count: h.len(),
-            mean_ns: h.mean() as u64,
-            p50_ns: h.value_at_quantile(0.5),
-            p99_ns: h.value_at_quantile(0.99),
-            p999_ns: h.value_at_quantile(0.999),
-            max_ns: h.max(),
-        })
+        (!self.latency_ns.is_empty()).then(|| kinehand_service::stats::summarize(&self.latency_ns))
     }
 
     /// Mean and max ground-truth error, mm, and over how many results.
