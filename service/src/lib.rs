@@ -250,9 +250,15 @@ fn transport_error(what: &str) -> impl FnOnce(kinehand_client::Error) -> Service
     move |e| ServiceError::Transport(format!("{what}: {e}"))
 }
 
-/// Batch sizes run once per worker after loading, so the first frames do not pay for
-/// libtorch's first-run work at the sizes batching will use.
-fn warm_up(estimator: &mut Estimator, max_batch: usize) -> kinehand_estimator::Result<()> {
+/// Runs the estimator on dummy batches, so the first frames do not pay for libtorch's
+/// first-run work at the sizes batching will use: the sizes 1, 2, half and full (at load, to
+/// fail early), or with `every_size` every size up to `max_batch` (each worker on its own
+/// thread at start).
+pub(crate) fn warm_up(
+    estimator: &mut Estimator,
+    max_batch: usize,
+    every_size: bool,
+) -> kinehand_estimator::Result<()> {
     let frame = CubeFrame::new(
         nalgebra::Vector3::new(0.0, 0.0, 500.0),
         CubeConfig::default(),
@@ -262,6 +268,12 @@ fn warm_up(estimator: &mut Estimator, max_batch: usize) -> kinehand_estimator::R
     let frames = vec![frame; max_batch];
     let mut out = vec![Estimate::default(); max_batch];
     let mut sizes = vec![1, 2, max_batch / 2, max_batch];
+    if every_size {
+        // Every batch size (libtorch and oneDNN set up per input shape and keep it, and the
+        // calling thread's malloc arena grows to the largest batch), so that the first backlog
+        // neither pays for that nor grows the process afterwards.
+        sizes = (1..=max_batch).chain([1, max_batch]).collect();
+    }
     sizes.retain(|&n| n >= 1 && n <= max_batch);
     sizes.dedup();
     for _ in 0..2 {
@@ -327,7 +339,7 @@ impl Service {
                 message: first_line(&e.to_string()).to_owned(),
             };
             let mut e = Estimator::load(&config.model_dir, options).map_err(model_error)?;
-            warm_up(&mut e, config.max_batch).map_err(model_error)?;
+            warm_up(&mut e, config.max_batch, false).map_err(model_error)?;
             if i == 0 {
                 info!(
                     "model {} ({}) from {}",
@@ -386,6 +398,7 @@ impl Service {
         let publisher = spawn("kh-publisher".into(), move || publisher.run())?;
 
         let mut workers = Vec::with_capacity(config.workers);
+        let (warmed_tx, warmed_rx) = crossbeam_channel::bounded(config.workers);
         for (id, estimator) in estimators.into_iter().enumerate() {
             let w = worker::Worker {
                 id,
@@ -410,10 +423,19 @@ impl Service {
                 spin_ns: config.worker_spin_us * 1000,
                 track_margin_mm: config.track_window_mm,
                 faults,
+                warmed: warmed_tx.clone(),
             };
             workers.push(spawn(format!("kh-worker-{id}"), move || w.run())?);
         }
-        drop((jobs_rx, pool_tx));
+        drop((jobs_rx, pool_tx, warmed_tx));
+        // Frames are taken only once every worker has warmed up on its own thread, so the
+        // first ones do not queue behind the warm-up. A worker that ended early closes its
+        // sender, which ends the wait too.
+        for _ in 0..config.workers {
+            if warmed_rx.recv().is_err() {
+                break;
+            }
+        }
 
         let receiver = receiver::ReceiverThread {
             streams,
@@ -426,6 +448,7 @@ impl Service {
             budget_bytes: config.frame_memory_bytes().0,
             stream_share_bytes: config.frame_memory_bytes().1,
             spare: std::cell::RefCell::new(Vec::with_capacity(in_flight)),
+            pool_use: receiver::PoolUse::new(),
         };
         let receiver = spawn("kh-receiver".into(), move || receiver.run())?;
 

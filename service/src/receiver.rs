@@ -15,6 +15,11 @@
 //!    recycled by the workers, so steady state allocates nothing), release the sample at
 //!    once, and queue the job.
 //!
+//! The pool grows to the deepest backlog (up to every frame in flight) and shrinks back: once
+//! a second, spare buffers beyond the most that were out at once in that second (plus a few)
+//! are freed, and glibc is asked to return the freed pages (`malloc_trim`), so that a hiccup
+//! does not keep its buffers for the rest of the run (docs/RELIABILITY.md, "Bounded memory").
+//!
 //! Frames that never arrive are counted per stream from the producers' sequence numbers:
 //! a skipped number is a lost frame, a number that goes back a producer restart.
 //!
@@ -26,7 +31,7 @@ use std::cell::{Cell, RefCell};
 use std::fmt::Write;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::Arc;
-use std::time::Duration;
+use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, Sender, TrySendError};
 use iceoryx2::prelude::{CallbackProgression, SignalHandlingMode, WaitSetBuilder};
@@ -41,6 +46,13 @@ use crate::{Counters, ServiceError, TextBuf};
 
 /// How long one wait lasts before the stop flag is checked again.
 const WAIT_SLICE: Duration = Duration::from_millis(50);
+
+/// How often the frame-buffer pool is trimmed to what the last period needed.
+const POOL_TRIM_PERIOD: Duration = Duration::from_secs(1);
+
+/// Spare buffers kept beyond the most that were out at once in a trim period, so that the
+/// steady state's jitter does not free and allocate buffers every period.
+const POOL_HEADROOM: usize = 4;
 
 /// One frame on its way to a worker.
 pub(crate) struct Job {
@@ -94,6 +106,37 @@ pub(crate) struct ReceiverThread {
     pub stream_share_bytes: u64,
     /// Buffers back from the workers, kept here to choose from (capacity: every buffer).
     pub spare: RefCell<Vec<DepthFrame>>,
+    /// The pool's size and use, for trimming it.
+    pub pool_use: PoolUse,
+}
+
+/// How many frame buffers exist and the most that were out (queued or with a worker) at once
+/// since the last trim.
+pub(crate) struct PoolUse {
+    buffers: Cell<usize>,
+    peak_out: Cell<usize>,
+    last_trim: Cell<Instant>,
+}
+
+impl PoolUse {
+    pub fn new() -> Self {
+        PoolUse {
+            buffers: Cell::new(0),
+            peak_out: Cell::new(0),
+            last_trim: Cell::new(Instant::now()),
+        }
+    }
+}
+
+/// Returns the free pages of every malloc arena to the system (glibc keeps freed memory of
+/// its arenas mapped; the workers' arenas hold a backlog's batch tensors, the receiver's the
+/// freed frame buffers, and each worker's the slack of its warm-up).
+pub(crate) fn release_free_memory() {
+    #[cfg(all(target_os = "linux", target_env = "gnu"))]
+    // SAFETY: malloc_trim only walks glibc's own arenas under their locks.
+    unsafe {
+        libc::malloc_trim(0);
+    }
 }
 
 /// A fresh (not yet pooled) frame buffer.
@@ -181,6 +224,7 @@ impl ReceiverThread {
                 }
                 self.receive_all(s);
             }
+            self.trim_pool();
         }
         drop(guards);
         Ok(())
@@ -202,6 +246,7 @@ impl ReceiverThread {
                     for s in &self.streams {
                         let _ = s.receiver.listener().try_wait(|_| {});
                     }
+                    self.trim_pool();
                 }
                 std::hint::spin_loop();
             }
@@ -253,7 +298,10 @@ impl ReceiverThread {
         });
         let mut frame = match pick {
             Some(i) => spare.swap_remove(i),
-            None => new_buffer(),
+            None => {
+                self.pool_use.buffers.set(self.pool_use.buffers.get() + 1);
+                new_buffer()
+            }
         };
         let bytes = |px: usize| px as u64 * 2;
         let old = frame.pixels.capacity();
@@ -272,10 +320,16 @@ impl ReceiverThread {
             self.counters
                 .buffer_bytes
                 .fetch_sub(bytes(freed.pixels.capacity()), Ordering::Relaxed);
+            self.pool_use.buffers.set(self.pool_use.buffers.get() - 1);
         }
         if self.counters.buffer_bytes.load(Ordering::Relaxed) + growth > self.budget_bytes {
             spare.push(frame);
             return None;
+        }
+        // Out now: every buffer but the spare ones, this one included.
+        let out = self.pool_use.buffers.get().saturating_sub(spare.len());
+        if out > self.pool_use.peak_out.get() {
+            self.pool_use.peak_out.set(out);
         }
         frame.pixels.clear();
         frame.pixels.reserve_exact(pixels);
@@ -292,6 +346,50 @@ impl ReceiverThread {
             .bytes_in_flight
             .fetch_sub(frame.pixels.len() as u64 * 2, Ordering::Relaxed);
         self.spare.borrow_mut().push(frame);
+    }
+
+    /// Once a period: frees the spare buffers the last period did not need and hands their
+    /// pages back to the system.
+    fn trim_pool(&self) {
+        let now = Instant::now();
+        if now.duration_since(self.pool_use.last_trim.get()) < POOL_TRIM_PERIOD {
+            return;
+        }
+        self.pool_use.last_trim.set(now);
+        let mut spare = self.spare.borrow_mut();
+        while let Ok(frame) = self.pool.try_recv() {
+            spare.push(frame);
+        }
+        let out = self.pool_use.buffers.get().saturating_sub(spare.len());
+        let keep = self.pool_use.peak_out.get().max(out) + POOL_HEADROOM;
+        let mut freed_bytes = 0u64;
+        while self.pool_use.buffers.get() > keep {
+            // The smallest go first: the large ones are what the streams send now.
+            let Some(i) = spare
+                .iter()
+                .enumerate()
+                .min_by_key(|(_, f)| f.pixels.capacity())
+                .map(|(i, _)| i)
+            else {
+                break;
+            };
+            let freed = spare.swap_remove(i);
+            freed_bytes += freed.pixels.capacity() as u64 * 2;
+            self.pool_use.buffers.set(self.pool_use.buffers.get() - 1);
+        }
+        self.pool_use.peak_out.set(out);
+        if freed_bytes > 0 {
+            self.counters
+                .buffer_bytes
+                .fetch_sub(freed_bytes, Ordering::Relaxed);
+            drop(spare);
+            release_free_memory();
+            debug!(
+                "frame-buffer pool trimmed by {} KiB to {} buffers",
+                freed_bytes >> 10,
+                self.pool_use.buffers.get()
+            );
+        }
     }
 
     fn answer(&self, s: &Stream, arrival: u64, result: PoseResult) {

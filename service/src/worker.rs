@@ -109,6 +109,8 @@ pub(crate) struct Worker {
     pub track_margin_mm: f64,
     /// Injected faults (tests only; none by default).
     pub faults: crate::fault::Faults,
+    /// Told once this worker has warmed up (the service is ready when every worker is).
+    pub warmed: crossbeam_channel::Sender<()>,
 }
 
 /// The worker's buffers, sized once.
@@ -141,6 +143,12 @@ impl Worker {
         // libtorch keeps the intra-op thread count per thread under OpenMP: set it here too.
         tch::set_num_threads(self.torch_threads as i32);
         self.place_thread();
+        // Warmed up on this thread: its malloc arena is where its batches will live.
+        if let Err(e) = crate::warm_up(&mut self.estimator, self.max_batch, true) {
+            warn!("worker {}: warm-up failed: {e}", self.id);
+        }
+        crate::receiver::release_free_memory();
+        let _ = self.warmed.send(());
         let cube = CubeConfig::default();
         let mut b = Buffers {
             localizer: Localizer::new(LocalizeConfig::default()),

@@ -49,6 +49,9 @@ struct Sample {
     rss_mib: f64,
     /// RssAnon: the process's own heap and stacks, where a leak would show.
     anon_mib: f64,
+    /// RssShmem: pages of shared memory it touched, most of them the peers' segments (the
+    /// camera's frame slots), bounded by their size.
+    shmem_mib: f64,
     fds: usize,
     shm: usize,
 }
@@ -63,7 +66,7 @@ fn sample(pid: u32) -> Result<Sample> {
             .and_then(|v| v.trim().trim_end_matches("kB").trim().parse().ok())
             .with_context(|| format!("no {key} in /proc/{pid}/status"))
     };
-    let (rss_kb, anon_kb) = (kb("VmRSS:")?, kb("RssAnon:")?);
+    let (rss_kb, anon_kb, shmem_kb) = (kb("VmRSS:")?, kb("RssAnon:")?, kb("RssShmem:")?);
     let fds = std::fs::read_dir(format!("/proc/{pid}/fd"))
         .with_context(|| format!("cannot list /proc/{pid}/fd"))?
         .count();
@@ -77,6 +80,7 @@ fn sample(pid: u32) -> Result<Sample> {
     Ok(Sample {
         rss_mib: rss_kb / 1024.0,
         anon_mib: anon_kb / 1024.0,
+        shmem_mib: shmem_kb / 1024.0,
         fds,
         shm: shm.len(),
     })
@@ -162,8 +166,8 @@ pub fn run(args: SoakArgs) -> Result<()> {
                     peak = peak.max(last.rss_mib);
                 }
                 println!(
-                    "minute {minute:.0}: {received} results, ok {ok}, late {late}, rss {:.1} MiB (anonymous {:.1}), fds {}, shm {}",
-                    last.rss_mib, last.anon_mib, last.fds, last.shm
+                    "minute {minute:.0}: {received} results, ok {ok}, late {late}, rss {:.1} MiB (anonymous {:.1}, shared pages {:.1}), fds {}, shm {}",
+                    last.rss_mib, last.anon_mib, last.shmem_mib, last.fds, last.shm
                 );
                 next_report += Duration::from_secs(60);
             }
@@ -186,12 +190,15 @@ pub fn run(args: SoakArgs) -> Result<()> {
     service.finish("the service's own summary:", "  ", "soak")?;
     let lost = report.sent.saturating_sub(received);
     println!(
-        "rss growth after the first minute {:+.1} MiB (end − start), {:+.1} MiB (peak − start); anonymous memory (heap) {:.1} -> {:.1} MiB ({:+.1})",
+        "rss growth after the first minute {:+.1} MiB (end − start), {:+.1} MiB (peak − start); anonymous memory (heap) {:.1} -> {:.1} MiB ({:+.1}); shared-memory pages {:.1} -> {:.1} MiB ({:+.1})",
         end.rss_mib - start.rss_mib,
         peak - start.rss_mib,
         start.anon_mib,
         end.anon_mib,
-        end.anon_mib - start.anon_mib
+        end.anon_mib - start.anon_mib,
+        start.shmem_mib,
+        end.shmem_mib,
+        end.shmem_mib - start.shmem_mib
     );
     println!(
         "soak: {} min, {} frames, ok {ok}, late {late}, lost {lost}, service rss start {:.1} MiB peak {:.1} MiB end {:.1} MiB, fds {} -> {}, shm {} -> {}",
