@@ -45,7 +45,7 @@ pub struct StreamArgs {
 #[derive(Args, Clone)]
 pub struct SynthLoopArgs {
     /// The sensor to simulate (its intrinsics; hands17 and nyu are 640×480).
-    #[arg(long, value_enum, default_value = "hands17")]
+    #[arg(id = "sensor", long = "sensor", value_enum, default_value = "hands17")]
     pub camera: Format,
     /// Subject seed, as `data synth --seed`: subject k of seed S is always the same hand
     /// (id S·1000 + k). The default model was trained on seed 1.
@@ -103,20 +103,21 @@ pub fn open_dataset(
     })
 }
 
-/// A dataset folder to replay.
+/// A dataset folder to replay (or convert).
 #[derive(Args, Clone)]
 pub struct ReplaySource {
-    #[arg(long, value_enum)]
-    pub format: Format,
+    /// The dataset's format.
+    #[arg(long, value_enum, requires = "root")]
+    pub format: Option<Format>,
     /// The dataset folder (as for `data prepare`).
-    #[arg(long)]
-    pub root: PathBuf,
+    #[arg(long, requires = "format")]
+    pub root: Option<PathBuf>,
     /// A label file to read instead of the one `--root` holds.
-    #[arg(long)]
+    #[arg(long, requires = "format")]
     pub labels: Option<PathBuf>,
     /// Frames to replay: a half-open range `START..END` of 0-based label lines (default:
     /// all, within the memory limit).
-    #[arg(long)]
+    #[arg(long, requires = "format")]
     pub frames: Option<String>,
 }
 

@@ -48,6 +48,12 @@ enum Command {
     Fuzz(commands::fuzz::FuzzArgs),
     /// Soak: service, camera and consumer for minutes; memory, fds and shared memory watched.
     Soak(commands::soak::SoakArgs),
+    /// Record a live stream (frames, results, settings, model) or convert a dataset folder
+    /// into an MCAP recording.
+    Record(commands::record::RecordArgs),
+    /// Recordings: read one back and check it.
+    #[command(subcommand)]
+    Recording(commands::record::RecordingCommand),
     /// Write the golden FKINE vectors both test suites read.
     Golden(commands::golden::GoldenArgs),
     /// A PNG of a frame or its pre-processed crop with the labels drawn on it.
@@ -90,6 +96,8 @@ fn run() -> anyhow::Result<()> {
         Command::Bench(a) => commands::bench::run(a),
         Command::Fuzz(a) => commands::fuzz::run(a),
         Command::Soak(a) => commands::soak::run(a),
+        Command::Record(a) => commands::record::run(a),
+        Command::Recording(c) => commands::record::run_recording(c),
         Command::Golden(a) => commands::golden::run(a),
         Command::View(a) => commands::view::run(a),
         Command::Data(c) => commands::data::run(c),

@@ -4,29 +4,13 @@
 //! an assertion fails. The service is this package's `kinehand` binary started as
 //! `kinehand-service` (what `demo` and `bench` do too). Nothing here asserts a time or speed.
 
-use std::os::unix::process::CommandExt;
-use std::path::{Path, PathBuf};
+mod common;
+
 use std::process::Command;
-use std::sync::Mutex;
 use std::time::Duration;
 
+use common::live::{model, serial, start_service, KINEHAND, LIMIT};
 use kinehand_tests::process::{Finished, Proc};
-
-const KINEHAND: &str = env!("CARGO_BIN_EXE_kinehand");
-/// Generous: debug builds, two cores, maybe a training run beside the tests.
-const LIMIT: Duration = Duration::from_secs(240);
-
-/// One service-running test at a time: they would only slow each other down on a small
-/// machine.
-static SERIAL: Mutex<()> = Mutex::new(());
-
-fn serial() -> std::sync::MutexGuard<'static, ()> {
-    SERIAL.lock().unwrap_or_else(|p| p.into_inner())
-}
-
-fn model() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../models/default")
-}
 
 fn prefix(tag: &str) -> String {
     kinehand_proto::unique_prefix(tag)
@@ -46,20 +30,6 @@ fn run(args: &[&str]) -> (bool, String, String) {
 
 fn outcome(f: Finished) -> (bool, String, String) {
     (f.status.success(), f.stdout, f.stderr)
-}
-
-/// The service on the default model under `prefix`, once it printed `ready`.
-fn start_service(prefix: &str) -> Proc {
-    let mut command = Command::new(KINEHAND);
-    command.arg0("kinehand-service").args([
-        "--model-dir",
-        model().to_str().unwrap(),
-        "--prefix",
-        prefix,
-    ]);
-    let mut service = Proc::spawn("kinehand-service", command);
-    service.expect("ready", LIMIT);
-    service
 }
 
 /// SIGTERM to the service; it drains and prints its summary.

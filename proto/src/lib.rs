@@ -43,6 +43,7 @@
 //! assert_eq!(result.reason_text(), "all pixels are zero (no depth)");
 //! ```
 
+pub mod bytes;
 mod frame;
 mod names;
 mod result;

@@ -6,9 +6,9 @@
 //! the depth frame in grey, the service's estimated skeleton, the ground truth as crosses.
 
 use crate::args::{check_rate, check_seconds, SynthLoopArgs};
-use crate::live::Watcher;
 use crate::live::{resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
 use crate::live::{stop_on_signals, FrameLoop, FrameSender, Limits, Pace};
+use crate::live::{Recorder, Watcher};
 use anyhow::{ensure, Context, Result};
 use clap::Args;
 use kinehand_client::prelude::*;
@@ -41,10 +41,25 @@ pub struct DemoArgs {
     /// Snapshots to write, spread over the run.
     #[arg(long, default_value_t = 4)]
     pub snapshots: usize,
+    /// The camera: the synthetic loop, or a real one (a build with `--features openni` or
+    /// `--features freenect`; a fakenect dump through `freenect`).
+    #[arg(long, value_enum, default_value = "synth")]
+    pub camera: DemoCamera,
+    /// Record the demo's stream (frames, results, the service's settings, the model) into
+    /// this MCAP file (`kinehand recording check` reads it back).
+    #[arg(long, value_name = "FILE.mcap")]
+    pub record: Option<PathBuf>,
     #[command(flatten)]
     pub synth: SynthLoopArgs,
     #[command(flatten)]
     pub service: ServiceArgs,
+}
+
+#[derive(Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum DemoCamera {
+    Synth,
+    Openni,
+    Freenect,
 }
 
 /// After the camera stops, answers still on their way are waited for this long at most.
@@ -68,6 +83,9 @@ pub fn run(args: DemoArgs) -> Result<()> {
         "kinehand demo: model {}, iceoryx2 prefix {prefix}",
         model.display()
     );
+    if args.camera != DemoCamera::Synth {
+        return with_device(&args, &model, &prefix, &stop);
+    }
 
     // The loop renders while the service loads its model. The service is started from this
     // (the main) thread: it gets SIGTERM when this thread ends.
@@ -89,6 +107,11 @@ pub fn run(args: DemoArgs) -> Result<()> {
     );
 
     let consumer = Consumer::new(&prefix, 0)?;
+    let recorder = args
+        .record
+        .as_ref()
+        .map(|path| start_recorder(path, &prefix, &model, &service, &args.service))
+        .transpose()?;
     let mut sender = FrameSender::new(&frames, &prefix, 0)?;
     std::thread::sleep(CONNECT_PAUSE);
     let answered = Arc::new(AtomicU64::new(0));
@@ -152,6 +175,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
         GRACE.as_secs_f64()
     );
     print!("{}", watcher.total.table(seconds));
+    if let Some(r) = recorder {
+        let path = r.path.clone();
+        println!("  {}", r.finish()?.describe(&path));
+    }
     let exit = service.finish("  the service's own summary:", "    ", "demo")?;
     println!(
         "  service exit: {}{}",
@@ -190,6 +217,124 @@ pub fn run(args: DemoArgs) -> Result<()> {
         );
     }
     Ok(())
+}
+
+/// A real camera (opened first, so that no camera fails before the service starts).
+fn open_device(kind: DemoCamera) -> Result<Box<dyn kinehand_camera::DepthSource + Send>> {
+    let stall = Duration::from_secs(3);
+    match kind {
+        #[cfg(feature = "openni")]
+        DemoCamera::Openni => Ok(Box::new(kinehand_camera::openni::OpenNi::open(
+            &kinehand_camera::openni::Pick::First,
+            Default::default(),
+            stall,
+        )?)),
+        #[cfg(feature = "freenect")]
+        DemoCamera::Freenect => Ok(Box::new(kinehand_camera::freenect::Freenect::open(
+            0, None, stall,
+        )?)),
+        other => {
+            let _ = stall;
+            let name = if other == DemoCamera::Openni {
+                "openni"
+            } else {
+                "freenect"
+            };
+            anyhow::bail!(
+                "this kinehand was built without {name}: build with `cargo build --release -p kinehand --features {name}`"
+            )
+        }
+    }
+}
+
+/// The demo on a real camera: no ground truth, so no error and no snapshots.
+fn with_device(
+    args: &DemoArgs,
+    model: &std::path::Path,
+    prefix: &str,
+    stop: &Arc<AtomicBool>,
+) -> Result<()> {
+    let mut device = open_device(args.camera)?;
+    println!("camera: {}", device.describe());
+    let service = ServiceProcess::start(model, prefix, &args.service)?;
+    println!(
+        "service: {} (pid {}): {}",
+        service.program,
+        service.pid(),
+        service.serving_line().unwrap_or_default()
+    );
+    let consumer = Consumer::new(prefix, 0)?;
+    let recorder = args
+        .record
+        .as_ref()
+        .map(|path| start_recorder(path, prefix, model, &service, &args.service))
+        .transpose()?;
+    let limits = Limits {
+        seconds: Some(args.seconds),
+        frames: None,
+        stop: Arc::clone(stop),
+    };
+    let camera_done = AtomicBool::new(false);
+    let mut watcher = Watcher::new();
+    let started = Instant::now();
+    let report = std::thread::scope(|s| -> Result<_> {
+        let camera = s.spawn(|| {
+            let r = crate::live::send_camera(&mut *device, prefix, 0, &limits);
+            camera_done.store(true, Ordering::Release);
+            r
+        });
+        while !camera_done.load(Ordering::Acquire) {
+            watcher.step(&consumer, None, None, stop, |_: &PoseResult| {})?;
+        }
+        camera.join().expect("the camera thread")
+    })?;
+    let drain = Instant::now();
+    while watcher.total.received() < report.sent && drain.elapsed() < GRACE {
+        watcher.step(&consumer, None, None, stop, |_: &PoseResult| {})?;
+    }
+    println!();
+    println!("kinehand demo summary: camera {}", report.describe());
+    print!("{}", watcher.total.table(started.elapsed().as_secs_f64()));
+    if let Some(r) = recorder {
+        let path = r.path.clone();
+        println!("  {}", r.finish()?.describe(&path));
+    }
+    let exit = service.finish("  the service's own summary:", "    ", "demo")?;
+    println!("  service exit: {}", exit.status);
+    Ok(())
+}
+
+/// A recorder of the demo's stream, with the service's settings as it logged them, the
+/// options it was started with, and the model's manifest.
+fn start_recorder(
+    path: &std::path::Path,
+    prefix: &str,
+    model: &std::path::Path,
+    service: &ServiceProcess,
+    options: &ServiceArgs,
+) -> Result<Recorder> {
+    use kinehand_recording::{model_metadata, RecordingWriter, META_MODEL, META_SERVICE};
+    let mut writer = RecordingWriter::create(
+        path,
+        crate::live::recording_metadata("kinehand demo (synthetic camera)", prefix, 0),
+    )?;
+    let mut settings = std::collections::BTreeMap::from([
+        (
+            "serving".to_string(),
+            service.serving_line().unwrap_or_default(),
+        ),
+        ("program".to_string(), service.program.clone()),
+        ("options".to_string(), options.describe()),
+    ]);
+    if let Some(c) = &options.service_config {
+        let text =
+            std::fs::read_to_string(c).with_context(|| format!("cannot read {}", c.display()))?;
+        settings.insert("config.toml".to_string(), text);
+    }
+    writer.write_metadata(META_SERVICE, settings)?;
+    writer.write_metadata(META_MODEL, model_metadata(model)?)?;
+    println!("recording the stream into {}", path.display());
+    Recorder::start(prefix, 0, writer, path.to_path_buf(), GRACE)
 }
 
 /// Screen size of a snapshot's longer side, pixels (the hand's region, enlarged).

@@ -8,12 +8,13 @@ use kinehand_data::labels::ModelJoints;
 use kinehand_data::readers::{intrinsics_of, ReadError};
 use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_hand::prelude::*;
-use kinehand_proto::{GroundTruth, WireJoints};
+use kinehand_proto::{GroundTruth, HandHint, WireJoints};
 use kinehand_synth::{
     motion, Background, NoiseOptions, RenderOptions, SamplerConfig, SynthConfig, SynthFrame,
     SynthRng, Synthesizer, Wall,
 };
 use nalgebra::Vector3;
+use std::path::Path;
 use std::time::Instant;
 
 /// One stored frame: the bounding box of its measured pixels (the rest is 0, which a fresh
@@ -27,6 +28,8 @@ struct LoopFrame {
     pixels: Vec<u16>,
     truth: Option<WireJoints>,
     tag: u64,
+    /// The producer's hint (a recording's frames keep theirs; the others send none).
+    hint: HandHint,
 }
 
 /// Frames ready to send, in order.
@@ -38,6 +41,8 @@ pub struct FrameLoop {
     pub description: String,
     /// Loop frames per second of wall time (`--motion-fps`); `None`: one frame per send.
     pub motion_fps: Option<f64>,
+    /// A recording's capture times, ns after its first frame (for `--realtime`).
+    pub offsets_ns: Option<Vec<u64>>,
 }
 
 /// The motion's key poses come from the sampler at these distances, front views only (a
@@ -59,6 +64,7 @@ impl FrameLoop {
             frames: Vec::new(),
             description: String::new(),
             motion_fps: None,
+            offsets_ns: None,
         }
     }
 
@@ -74,6 +80,11 @@ impl FrameLoop {
     /// The ground truth of frame `i`.
     pub fn truth(&self, i: usize) -> Option<&WireJoints> {
         self.frames[i].truth.as_ref()
+    }
+
+    /// The tag of frame `i` (echoed back in its result's `user_tag`).
+    pub fn tag(&self, i: usize) -> u64 {
+        self.frames[i].tag
     }
 
     /// The index of the frame whose tag is `tag` (tags echo back in results' `user_tag`).
@@ -95,6 +106,16 @@ impl FrameLoop {
     }
 
     fn push(&mut self, frame: &DepthFrame, truth: Option<WireJoints>, tag: u64) {
+        self.push_with_hint(frame, truth, tag, HandHint::none());
+    }
+
+    fn push_with_hint(
+        &mut self,
+        frame: &DepthFrame,
+        truth: Option<WireJoints>,
+        tag: u64,
+        hint: HandHint,
+    ) {
         let (w, h) = (frame.width(), frame.height());
         let (mut u0, mut u1, mut v0, mut v1) = (w, 0, h, 0);
         for (v, row) in frame.pixels.chunks_exact(w).enumerate() {
@@ -125,6 +146,7 @@ impl FrameLoop {
             pixels,
             truth,
             tag,
+            hint,
         });
     }
 
@@ -140,6 +162,7 @@ impl FrameLoop {
         let h = loan.header_mut();
         h.user_tag = f.tag;
         h.ground_truth = f.truth.map(GroundTruth::new).unwrap_or_default();
+        h.hint = f.hint;
     }
 
     /// A smooth loop of one synthetic subject's hand: key poses from the synth crate's
@@ -236,10 +259,13 @@ impl FrameLoop {
     /// Tags are the dataset frame indices.
     pub fn replay(args: &ReplaySource) -> Result<FrameLoop> {
         let started = Instant::now();
-        let format: DatasetFormat = args.format.into();
-        let reader = crate::args::open_dataset(format, &args.root, args.labels.as_deref())?;
+        let (Some(format), Some(root)) = (args.format, args.root.as_deref()) else {
+            bail!("a dataset replay needs --format and --root");
+        };
+        let format: DatasetFormat = format.into();
+        let reader = crate::args::open_dataset(format, root, args.labels.as_deref())?;
         let len = reader.len();
-        ensure!(len > 0, "{} holds no labelled frames", args.root.display());
+        ensure!(len > 0, "{} holds no labelled frames", root.display());
         let range = match &args.frames {
             Some(t) => crate::args::parse_range(t, len)?,
             None => 0..len,
@@ -306,11 +332,114 @@ impl FrameLoop {
             format.name(),
             range.start,
             range.end,
-            args.root.display(),
+            root.display(),
             out.bytes() / 1_000_000,
             started.elapsed().as_secs_f64()
         );
         Ok(out)
+    }
+}
+
+impl FrameLoop {
+    /// The frames of one stream of a recording (`kinehand record`), as they were sent: pixels,
+    /// intrinsics, depth unit, hint, ground truth and tag; only the sequence numbers and
+    /// capture times are new when sent again. The capture times are kept for `--realtime`.
+    /// One resolution and one set of intrinsics per replay: a recording whose camera changed
+    /// them is refused at the first frame that differs. Frames whose payload is not
+    /// width × height pixels are skipped and counted.
+    pub fn from_recording(path: &Path, stream: Option<u32>) -> Result<FrameLoop> {
+        let started = Instant::now();
+        let mut out: Option<FrameLoop> = None;
+        let mut offsets = Vec::new();
+        let (mut first_ns, mut stream_of, mut odd, mut other_streams) = (None, stream, 0u64, 0u64);
+        let mut bytes = 0usize;
+        for (i, entry) in kinehand_recording::RecordingReader::open(path)?.enumerate() {
+            let kinehand_recording::Entry::Frame { header, pixels, .. } = entry? else {
+                continue;
+            };
+            let s = *stream_of.get_or_insert(header.stream);
+            if header.stream != s {
+                other_streams += 1;
+                continue;
+            }
+            if pixels.len() as u64 != header.pixel_count() || header.width == 0 {
+                odd += 1;
+                continue;
+            }
+            let k = Intrinsics {
+                fx: header.fx,
+                fy: header.fy,
+                cx: header.cx,
+                cy: header.cy,
+                width: header.width,
+                height: header.height,
+            };
+            let unit = f64::from(header.depth_unit_mm);
+            let frames = out.get_or_insert_with(|| FrameLoop::new(k, unit));
+            if frames.intrinsics != k || frames.depth_unit_mm != unit {
+                bail!(
+                    "{}: message {i} (sequence {}) is a {}×{} frame with intrinsics {:?} and depth unit {} mm, but the stream started as {}×{} with {:?} and {} mm: replay sends one camera mode (split the recording)",
+                    path.display(),
+                    header.sequence,
+                    k.width,
+                    k.height,
+                    (k.fx, k.fy, k.cx, k.cy),
+                    unit,
+                    frames.intrinsics.width,
+                    frames.intrinsics.height,
+                    (frames.intrinsics.fx, frames.intrinsics.fy, frames.intrinsics.cx, frames.intrinsics.cy),
+                    frames.depth_unit_mm
+                );
+            }
+            bytes += pixels.len() * 2;
+            ensure!(
+                bytes <= MAX_REPLAY_BYTES,
+                "{}: replay holds its frames in memory, at most {} MB; this stream has more",
+                path.display(),
+                MAX_REPLAY_BYTES / 1_000_000
+            );
+            let first = *first_ns.get_or_insert(header.capture_ns);
+            offsets.push(header.capture_ns.saturating_sub(first));
+            let frame = DepthFrame {
+                intrinsics: k,
+                depth_unit_mm: unit,
+                pixels,
+            };
+            frames.push_with_hint(
+                &frame,
+                header.ground_truth.get().copied(),
+                header.user_tag,
+                header.hint,
+            );
+        }
+        let Some(mut frames) = out else {
+            bail!(
+                "{}: no frames{} to replay",
+                path.display(),
+                stream
+                    .map(|s| format!(" of stream {s}"))
+                    .unwrap_or_default()
+            );
+        };
+        let k = frames.intrinsics;
+        let skipped = match (odd, other_streams) {
+            (0, 0) => String::new(),
+            _ => format!(
+                "; skipped {odd} frames whose payload is not width × height and {other_streams} of other streams"
+            ),
+        };
+        frames.description = format!(
+            "replay: {} frames of stream {} from {} ({}×{}, {:.1} s of capture time, read in {:.2} s){skipped}",
+            frames.len(),
+            stream_of.unwrap_or_default(),
+            path.display(),
+            k.width,
+            k.height,
+            offsets.last().copied().unwrap_or_default() as f64 * 1e-9,
+            started.elapsed().as_secs_f64()
+        );
+        frames.offsets_ns = Some(offsets);
+        Ok(frames)
     }
 }
 

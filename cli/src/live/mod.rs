@@ -3,12 +3,16 @@
 //! service as a child process ([`service`]), and the tally of results ([`tally`]). Each command
 //! parses its arguments, calls these and prints.
 
+pub mod device;
 pub mod frames;
+pub mod recorder;
 pub mod sender;
 pub mod service;
 pub mod tally;
 
+pub use device::send_camera;
 pub use frames::FrameLoop;
+pub use recorder::{recording_metadata, Recorder};
 pub use sender::{stop_on_signals, AnswerCounter, FrameSender, Limits, Pace, SendReport};
 pub use service::{cpu_seconds, resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
 pub use tally::{Tally, Watcher};

@@ -13,6 +13,9 @@ use std::time::{Duration, Instant};
 pub enum Pace {
     /// This many frames per second against absolute deadlines.
     Fixed { fps: f64 },
+    /// At the recorded capture times ([`FrameLoop::offsets_ns`]), against absolute deadlines;
+    /// a loop starts again one mean frame interval after its last frame.
+    Recorded,
     /// As fast as answered: at most `window` frames sent since `base_sequence` and not yet
     /// counted in `answered` (which counts from when the sender's sequence was
     /// `base_sequence`).
@@ -39,6 +42,7 @@ impl Pace {
     pub fn describe(&self) -> String {
         match self {
             Pace::Fixed { fps } => format!("{fps} frames/s"),
+            Pace::Recorded => "the recorded capture times".to_string(),
             Pace::InFlight { window, .. } => {
                 format!("as fast as answered (at most {window} frames unanswered)")
             }
@@ -171,7 +175,26 @@ impl<'a> FrameSender<'a> {
         };
         let period = match pace {
             Pace::Fixed { fps } => Some(Duration::from_secs_f64(1.0 / fps)),
-            Pace::InFlight { .. } => None,
+            Pace::InFlight { .. } | Pace::Recorded => None,
+        };
+        let frames: &'a FrameLoop = self.frames;
+        let recorded = match pace {
+            Pace::Recorded => {
+                let offsets = frames
+                    .offsets_ns
+                    .as_deref()
+                    .context("--realtime needs frames with capture times (a recording)")?;
+                let n = offsets.len() as u64;
+                let last = offsets.last().copied().unwrap_or_default();
+                // One lap: the last frame's offset plus one mean interval (30 FPS for one frame).
+                let lap = if n > 1 {
+                    last + last / (n - 1)
+                } else {
+                    33_333_333
+                };
+                Some((offsets, lap.max(1)))
+            }
+            _ => None,
         };
         let mut due = start;
         let mut first_send = None;
@@ -185,6 +208,16 @@ impl<'a> FrameSender<'a> {
             }
             match pace {
                 Pace::Fixed { .. } => {
+                    if end.is_some_and(|e| due >= e) {
+                        break;
+                    }
+                    wait_until(due);
+                }
+                Pace::Recorded => {
+                    let (offsets, lap) = recorded.expect("set for Pace::Recorded");
+                    let n = offsets.len() as u64;
+                    let (laps, i) = (report.sent / n, (report.sent % n) as usize);
+                    let due = start + Duration::from_nanos(laps * lap + offsets[i]);
                     if end.is_some_and(|e| due >= e) {
                         break;
                     }

@@ -34,6 +34,16 @@ impl ServiceArgs {
         !self.tuning.is_empty() || self.service_config.is_some() || self.service_bin.is_some()
     }
 
+    /// The options as the service's command line gets them (empty: its defaults).
+    pub fn describe(&self) -> String {
+        let args: Vec<String> = self
+            .to_args()
+            .iter()
+            .map(|a| a.to_string_lossy().into_owned())
+            .collect();
+        args.join(" ")
+    }
+
     fn to_args(&self) -> Vec<OsString> {
         let mut a: Vec<OsString> = self.tuning.to_args().into_iter().map(Into::into).collect();
         if let Some(c) = &self.service_config {

@@ -5,6 +5,7 @@
 //! localization and pre-processing the service uses. `prepare` does the same for a real
 //! dataset's frames, with Λ fitted to its labels (see [`prepare`]).
 
+pub mod fakenect;
 pub mod labels;
 pub mod prepare;
 
@@ -37,6 +38,9 @@ pub enum DataCommand {
     /// Label files in a dataset's convention from hands of known shape (synthetic subjects or
     /// a fit's Λ), to test the fit against the truth.
     Labels(labels::LabelsArgs),
+    /// A fakenect dump (libfreenect's replay format) from a dataset's or a recording's frames,
+    /// for `camera freenect` without a Kinect.
+    FakenectDump(fakenect::FakenectDumpArgs),
 }
 
 #[derive(Args)]
@@ -149,6 +153,7 @@ pub fn run(command: DataCommand) -> Result<()> {
         DataCommand::Prepare(a) => prepare::run(a),
         DataCommand::Sheet(a) => sheet(a),
         DataCommand::Labels(a) => labels::run(a),
+        DataCommand::FakenectDump(a) => fakenect::run(a),
     }
 }
 
