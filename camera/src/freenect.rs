@@ -106,9 +106,8 @@ extern "C" fn on_depth(dev: *mut Device, depth: *mut c_void, timestamp: u32) {
     let shared = unsafe { &mut *freenect_get_user(dev).cast::<Shared>() };
     // SAFETY: in 640×480 depth modes the buffer holds 640 × 480 u16 (libfreenect's mode
     // bytes). Read as bytes: fakenect hands a pointer just past the PGM header, not aligned.
-    let src = unsafe {
-        std::slice::from_raw_parts(depth.cast::<u8>(), (WIDTH * HEIGHT) as usize * 2)
-    };
+    let src =
+        unsafe { std::slice::from_raw_parts(depth.cast::<u8>(), (WIDTH * HEIGHT) as usize * 2) };
     for (d, b) in shared.pixels.iter_mut().zip(src.chunks_exact(2)) {
         *d = u16::from_ne_bytes([b[0], b[1]]);
     }

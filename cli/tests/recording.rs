@@ -274,3 +274,51 @@ fn bad_recordings_give_clear_errors() {
         );
     }
 }
+
+#[test]
+fn a_recording_whose_camera_changed_mode_is_refused_by_replay_naming_the_frame() {
+    let dir = tempfile::tempdir().unwrap();
+    let path = dir.path().join("modes.mcap");
+    let mut w = kinehand_recording::RecordingWriter::create(&path, Default::default()).unwrap();
+    for (seq, (width, height)) in [(320u32, 240u32), (320, 240), (640, 480)]
+        .into_iter()
+        .enumerate()
+    {
+        let mut h = FrameHeader {
+            sequence: seq as u64,
+            capture_ns: 1 + seq as u64,
+            width,
+            height,
+            ..FrameHeader::default()
+        };
+        h.set_intrinsics(
+            300.0,
+            300.0,
+            f64::from(width) / 2.0,
+            f64::from(height) / 2.0,
+        );
+        w.write_frame(&h, &vec![700; (width * height) as usize], 1)
+            .unwrap();
+    }
+    w.finish().unwrap();
+    let f = run(&[
+        "camera",
+        "replay",
+        "--recording",
+        path.to_str().unwrap(),
+        "--prefix",
+        "kinehand-test-never-used",
+    ]);
+    assert!(!f.status.success(), "{}", f.stdout);
+    assert!(
+        f.stderr
+            .contains("message 2 (sequence 2) is a 640×480 frame"),
+        "{}",
+        f.stderr
+    );
+    assert!(
+        f.stderr.contains("replay sends one camera mode"),
+        "{}",
+        f.stderr
+    );
+}

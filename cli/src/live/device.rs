@@ -14,6 +14,7 @@ use std::time::{Duration, Instant};
 const READ_SLICE: Duration = Duration::from_millis(100);
 
 /// What [`send_camera`] did.
+#[derive(Debug)]
 pub struct CameraReport {
     pub sent: u64,
     pub seconds: f64,
@@ -110,4 +111,86 @@ pub fn send_camera(
         let _ = p.flush(Duration::from_secs(2));
     }
     Ok(report)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use kinehand_camera::FrameInfo;
+    use kinehand_depth::Intrinsics;
+    use std::sync::atomic::AtomicBool;
+    use std::sync::Arc;
+
+    /// A camera that changes its mode mid-stream, then is unplugged.
+    struct Scripted {
+        sizes: Vec<(u32, u32)>,
+        next: usize,
+    }
+
+    impl DepthSource for Scripted {
+        fn describe(&self) -> String {
+            "scripted".into()
+        }
+
+        fn read(
+            &mut self,
+            _timeout: Duration,
+            pixels: &mut Vec<u16>,
+        ) -> kinehand_camera::Result<Option<FrameInfo>> {
+            let Some(&(w, h)) = self.sizes.get(self.next) else {
+                return Err(CameraError::NoDevice("unplugged".into()));
+            };
+            self.next += 1;
+            pixels.clear();
+            pixels.resize((w * h) as usize, 700);
+            Ok(Some(FrameInfo {
+                intrinsics: Intrinsics {
+                    fx: 500.0,
+                    fy: 500.0,
+                    cx: f64::from(w) / 2.0,
+                    cy: f64::from(h) / 2.0,
+                    width: w,
+                    height: h,
+                },
+                depth_unit_mm: 1.0,
+                capture_ns: kinehand_proto::monotonic_ns(),
+                frame_index: self.next as u64,
+            }))
+        }
+    }
+
+    #[test]
+    fn a_mode_change_gets_a_new_producer_and_the_end_is_reported() {
+        let mut camera = Scripted {
+            sizes: vec![(320, 240), (320, 240), (640, 480), (160, 120), (640, 480)],
+            next: 0,
+        };
+        let limits = Limits {
+            seconds: Some(30.0),
+            frames: None,
+            stop: Arc::new(AtomicBool::new(false)),
+        };
+        let prefix = kinehand_proto::unique_prefix("device-test");
+        let report = send_camera(&mut camera, &prefix, 0, &limits).unwrap();
+        assert_eq!(report.sent, 5);
+        // Larger than the producer: a new one; smaller frames fit the one there is.
+        assert_eq!(report.mode_changes, 1);
+        assert_eq!(report.ended.as_deref(), Some("unplugged"));
+    }
+
+    #[test]
+    fn a_camera_that_fails_before_any_frame_is_an_error() {
+        let mut camera = Scripted {
+            sizes: vec![],
+            next: 0,
+        };
+        let limits = Limits {
+            seconds: Some(30.0),
+            frames: None,
+            stop: Arc::new(AtomicBool::new(false)),
+        };
+        let prefix = kinehand_proto::unique_prefix("device-test");
+        let err = send_camera(&mut camera, &prefix, 0, &limits).unwrap_err();
+        assert!(format!("{err:#}").contains("unplugged"), "{err:#}");
+    }
 }
