@@ -159,19 +159,28 @@ mod tests {
         }
     }
 
-    #[test]
-    fn a_mode_change_gets_a_new_producer_and_the_end_is_reported() {
-        let mut camera = Scripted {
-            sizes: vec![(320, 240), (320, 240), (640, 480), (160, 120), (640, 480)],
-            next: 0,
-        };
+    /// `send_camera` of a scripted camera under a prefix of its own.
+    fn send_scripted(sizes: Vec<(u32, u32)>) -> Result<CameraReport> {
+        let mut camera = Scripted { sizes, next: 0 };
         let limits = Limits {
             seconds: Some(30.0),
             frames: None,
             stop: Arc::new(AtomicBool::new(false)),
         };
         let prefix = kinehand_proto::unique_prefix("device-test");
-        let report = send_camera(&mut camera, &prefix, 0, &limits).unwrap();
+        send_camera(&mut camera, &prefix, 0, &limits)
+    }
+
+    #[test]
+    fn a_mode_change_gets_a_new_producer_and_the_end_is_reported() {
+        let report = send_scripted(vec![
+            (320, 240),
+            (320, 240),
+            (640, 480),
+            (160, 120),
+            (640, 480),
+        ])
+        .unwrap();
         assert_eq!(report.sent, 5);
         // Larger than the producer: a new one; smaller frames fit the one there is.
         assert_eq!(report.mode_changes, 1);
@@ -180,17 +189,7 @@ mod tests {
 
     #[test]
     fn a_camera_that_fails_before_any_frame_is_an_error() {
-        let mut camera = Scripted {
-            sizes: vec![],
-            next: 0,
-        };
-        let limits = Limits {
-            seconds: Some(30.0),
-            frames: None,
-            stop: Arc::new(AtomicBool::new(false)),
-        };
-        let prefix = kinehand_proto::unique_prefix("device-test");
-        let err = send_camera(&mut camera, &prefix, 0, &limits).unwrap_err();
+        let err = send_scripted(vec![]).unwrap_err();
         assert!(format!("{err:#}").contains("unplugged"), "{err:#}");
     }
 }
