@@ -3,13 +3,16 @@
 set -euo pipefail
 source "$(dirname "$0")/env.sh"
 source "$(dirname "$0")/camera_deps.sh"
+source "$(dirname "$0")/viewer_deps.sh"
 cd "$KINEHAND_ROOT"
 cargo fmt --all --check
 # Built once with the camera features (the tests run through them), and the default build
 # of the two crates that have features linted too.
 cargo clippy --workspace --all-targets --locked --features "$KINEHAND_CAMERA_FEATURES" -- -D warnings
 cargo clippy -p kinehand -p kinehand-camera --all-targets --locked -- -D warnings
-cargo test --workspace --locked --features "$KINEHAND_CAMERA_FEATURES"
-ruff check training
-ruff format --check training
+# The tests add the live 3D view (the rerun SDK, a large build): built once, in the test
+# profile only; its code is linted with `cargo clippy -p kinehand --features rerun` by hand.
+cargo test --workspace --locked --features "${KINEHAND_CAMERA_FEATURES:+$KINEHAND_CAMERA_FEATURES,}kinehand/rerun"
+ruff check training scripts
+ruff format --check training scripts
 (cd training && python -m pytest -q)

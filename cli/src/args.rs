@@ -73,6 +73,10 @@ pub struct SynthLoopArgs {
     /// 1500 FPS (the default: 600 frames, one key pose a second). 0: one loop frame per send.
     #[arg(long, default_value_t = 120.0)]
     pub motion_fps: f64,
+    /// Hold the first key pose for the whole loop (a still hand; the sensor noise still
+    /// changes every frame).
+    #[arg(long)]
+    pub still: bool,
 }
 
 /// How fast to send.

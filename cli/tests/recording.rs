@@ -8,7 +8,7 @@ mod common;
 use std::path::Path;
 use std::process::Command;
 
-use common::live::{model, serial, start_service, KINEHAND, LIMIT};
+use common::live::{model, ok, serial, start_service, KINEHAND, LIMIT};
 use kinehand_proto::FrameHeader;
 use kinehand_recording::{Entry, RecordingReader, META_MODEL, META_SERVICE};
 use kinehand_tests::process::{Finished, Proc};
@@ -22,15 +22,6 @@ fn kinehand(args: &[&str]) -> Command {
 fn run(args: &[&str]) -> Finished {
     let name = format!("kinehand {}", args.join(" "));
     Proc::spawn(&name, kinehand(args)).finish(LIMIT)
-}
-
-fn ok(f: &Finished, what: &str) {
-    assert!(
-        f.status.success(),
-        "{what} failed\nstdout:\n{}\nstderr:\n{}",
-        f.stdout,
-        f.stderr
-    );
 }
 
 /// `kinehand record` beside the service of `prefix`, once subscribed.

@@ -1,11 +1,12 @@
-use std::cell::Cell;
+use std::cell::{Cell, RefCell};
 use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
-use kinehand_proto::{PoseResult, Stats};
+use kinehand_proto::{PoseResult, Stats, WireJoints, WIRE_VERSION};
 
 use crate::error::Result;
+use crate::smoothing::{OneEuro, PosePredictor};
 use crate::transport::{self as tp, EventService, Ipc, Receiver, ResultsService, StatsService};
 
 /// Receives the pose results of one stream, in frame order.
@@ -17,7 +18,7 @@ use crate::transport::{self as tp, EventService, Ipc, Receiver, ResultsService, 
 /// [`SynchronousMultiplexing`] — and call [`Consumer::try_next`] / [`Consumer::latest`] when
 /// it fires.
 ///
-/// Results are copied out of shared memory (720 bytes), so nothing is held between calls.
+/// Results are copied out of shared memory (728 bytes), so nothing is held between calls.
 ///
 /// Losses are never silent (docs/RELIABILITY.md):
 /// - a consumer that falls more than 256 results behind loses the oldest (safe overflow:
@@ -37,6 +38,8 @@ pub struct Consumer {
     last_index: Cell<Option<u64>>,
     missed: Cell<u64>,
     frames_lost: Cell<u64>,
+    /// Poses for [`Consumer::pose_at`], when enabled.
+    predictor: RefCell<Option<PosePredictor>>,
     _services: (ResultsService, EventService),
     _node: Node<Ipc>,
 }
@@ -54,6 +57,7 @@ impl Consumer {
             last_index: Cell::new(None),
             missed: Cell::new(0),
             frames_lost: Cell::new(0),
+            predictor: RefCell::new(None),
             _services: (results, event),
             _node: node,
         })
@@ -66,13 +70,18 @@ impl Consumer {
 
     /// The next result, waiting up to `timeout`; `Ok(None)` when none came in time (or a
     /// signal interrupted the wait, so a Ctrl-C handler of the application gets control).
+    /// A result of another wire version is an [`Error::WireVersion`](crate::Error::WireVersion)
+    /// (and counted as taken).
     pub fn next(&self, timeout: Duration) -> Result<Option<PoseResult>> {
-        Ok(self.receiver.next(timeout)?.inspect(|r| self.note(r)))
+        self.receiver
+            .next(timeout)?
+            .map(|r| self.note(r))
+            .transpose()
     }
 
     /// The next result if one is queued, without waiting.
     pub fn try_next(&self) -> Result<Option<PoseResult>> {
-        Ok(self.receiver.try_next()?.inspect(|r| self.note(r)))
+        self.receiver.try_next()?.map(|r| self.note(r)).transpose()
     }
 
     /// Drains the queue and returns the newest result (for a renderer that only wants the
@@ -80,8 +89,7 @@ impl Consumer {
     pub fn latest(&self) -> Result<Option<PoseResult>> {
         let mut last = None;
         while let Some(r) = self.receiver.try_next()? {
-            self.note(&r);
-            last = Some(r);
+            last = Some(self.note(r)?);
         }
         self.receiver.drain_notifications()?;
         Ok(last)
@@ -101,7 +109,24 @@ impl Consumer {
         self.frames_lost.get()
     }
 
-    fn note(&self, r: &PoseResult) {
+    /// Keeps the poses of the results taken from now on for [`Consumer::pose_at`], raw
+    /// (`None`) or smoothed with a One Euro filter (docs/SMOOTHING.md).
+    pub fn enable_pose_at(&mut self, filter: Option<OneEuro>) {
+        *self.predictor.get_mut() = Some(PosePredictor::new(filter));
+    }
+
+    /// The hand's joints (camera mm) at `t_ns` (`CLOCK_MONOTONIC`, e.g. the time the frame
+    /// being rendered will be displayed), from the results taken so far: interpolated between
+    /// the last two poses by capture time, or extrapolated forward from the last at most 50 ms
+    /// (OpenXR's locate-at-time). `None` before the first pose, and unless
+    /// [`Consumer::enable_pose_at`] was called. A result without a pose leaves the last pose
+    /// in place; a gap of over 0.5 s starts the poses again.
+    pub fn pose_at(&self, t_ns: u64) -> Option<WireJoints> {
+        self.predictor.borrow().as_ref()?.pose_at(t_ns)
+    }
+
+    /// Counts `r` (missed results, frames lost) and checks its wire version.
+    fn note(&self, r: PoseResult) -> Result<PoseResult> {
         if let Some(last) = self.last_index.get() {
             if r.answer_index > last {
                 self.missed
@@ -110,6 +135,16 @@ impl Consumer {
         }
         self.last_index.set(Some(r.answer_index));
         self.frames_lost.set(r.frames_lost);
+        if r.wire_version != WIRE_VERSION {
+            return Err(crate::Error::WireVersion {
+                found: r.wire_version,
+                expected: WIRE_VERSION,
+            });
+        }
+        if let (Some(p), Some(joints)) = (self.predictor.borrow_mut().as_mut(), r.pose()) {
+            p.push(r.capture_ns, joints);
+        }
+        Ok(r)
     }
 
     /// The results event listener, for attaching to an iceoryx2 `WaitSet`.

@@ -26,6 +26,15 @@ pub enum Error {
         /// Largest height accepted.
         max_height: u32,
     },
+    /// A result written by a peer of another wire version (the same layout with another
+    /// meaning; a peer of another layout cannot open the service at all).
+    #[error("result of wire version {found}, this client reads version {expected}: update the client or the service")]
+    WireVersion {
+        /// The result's version.
+        found: u32,
+        /// [`WIRE_VERSION`](kinehand_proto::WIRE_VERSION).
+        expected: u32,
+    },
     /// A pixel slice whose length is not width × height.
     #[error("{got} pixels given for a {width}x{height} frame")]
     PixelCount {

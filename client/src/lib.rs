@@ -9,6 +9,8 @@
 //!   in place, send. Sequence numbers and capture times are filled in unless set.
 //! - [`Consumer`] (application side): results of one stream in frame order — blocking
 //!   [`Consumer::next`] with a timeout, [`Consumer::try_next`], [`Consumer::latest`].
+//! - [`smoothing`]: a One Euro filter for the joints, and poses at a requested time
+//!   ([`Consumer::pose_at`]: interpolated between results or extrapolated forward).
 //! - [`StatsConsumer`]: the service's once-a-second [`Stats`](kinehand_proto::Stats).
 //! - [`transport`]: the service names, quality-of-service settings and the service-side
 //!   ports ([`FrameReceiver`](transport::FrameReceiver),
@@ -89,6 +91,7 @@ mod consumer;
 pub mod echo;
 mod error;
 mod producer;
+pub mod smoothing;
 pub mod transport;
 
 pub use consumer::{Consumer, StatsConsumer};
@@ -99,6 +102,7 @@ pub use kinehand_proto as proto;
 
 /// The common imports: the client types and the wire types.
 pub mod prelude {
+    pub use crate::smoothing::{JointFilter, OneEuro, PosePredictor};
     pub use crate::{Consumer, Error, FrameLoan, Producer, StatsConsumer};
     pub use kinehand_proto::{
         monotonic_ns, unique_prefix, BadFrameReason, FrameHeader, GroundTruth, HandHint, Hint,

@@ -179,6 +179,88 @@ fn consumer_next_try_next_and_latest() {
 }
 
 #[test]
+fn a_result_of_another_wire_version_is_refused_clearly_and_the_next_one_still_comes() {
+    let prefix = unique_prefix("wire-version");
+    let node = transport::node("test").expect("node");
+    let sender = ResultSender::new(&node, &prefix, 0).expect("sender");
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    let old = PoseResult {
+        wire_version: 3,
+        sequence: 1,
+        ..PoseResult::default()
+    };
+    sender.send(&old).expect("send");
+    let good = PoseResult {
+        sequence: 2,
+        answer_index: 1,
+        ..PoseResult::default()
+    };
+    sender.send(&good).expect("send");
+    let err = consumer.next(WAIT).expect_err("version 3 is refused");
+    assert!(
+        matches!(
+            err,
+            Error::WireVersion {
+                found: 3,
+                expected: kinehand_client::proto::WIRE_VERSION
+            }
+        ),
+        "{err:?}"
+    );
+    assert_eq!(
+        err.to_string(),
+        format!(
+            "result of wire version 3, this client reads version {}: update the client or the service",
+            kinehand_client::proto::WIRE_VERSION
+        )
+    );
+    let next = consumer.next(WAIT).expect("next").expect("result");
+    assert_eq!(next.sequence, 2);
+    assert_eq!(
+        consumer.missed(),
+        0,
+        "the refused result was taken, not missed"
+    );
+}
+
+#[test]
+fn pose_at_follows_the_results_taken() {
+    let prefix = unique_prefix("pose-at");
+    let node = transport::node("test").expect("node");
+    let sender = ResultSender::new(&node, &prefix, 0).expect("sender");
+    let mut consumer = Consumer::new(&prefix, 0).expect("consumer");
+    assert_eq!(consumer.pose_at(0), None, "not enabled");
+    consumer.enable_pose_at(None);
+    let ms = 1_000_000u64;
+    let pose = |seq: u64, capture_ns: u64, x: f32| PoseResult {
+        sequence: seq,
+        answer_index: seq,
+        capture_ns,
+        has_pose: 1,
+        joints: [[x, 0.0, 500.0]; NUM_JOINTS],
+        ..PoseResult::default()
+    };
+    sender.send(&pose(0, 100 * ms, 10.0)).expect("send");
+    sender.send(&pose(1, 110 * ms, 20.0)).expect("send");
+    // A result without a pose leaves the poses as they were.
+    let none = PoseResult {
+        sequence: 2,
+        answer_index: 2,
+        capture_ns: 120 * ms,
+        status: Status::NO_HAND,
+        ..PoseResult::default()
+    };
+    sender.send(&none).expect("send");
+    while consumer
+        .next(Duration::from_millis(100))
+        .expect("next")
+        .is_some()
+    {}
+    assert_eq!(consumer.pose_at(105 * ms).map(|j| j[0][0]), Some(15.0));
+    assert_eq!(consumer.pose_at(120 * ms).map(|j| j[0][0]), Some(30.0));
+}
+
+#[test]
 fn stats_reach_a_watcher() {
     let prefix = unique_prefix("stats");
     let node = transport::node("test").expect("node");

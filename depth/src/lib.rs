@@ -9,6 +9,8 @@
 
 /// Intrinsics and projections.
 pub mod camera;
+/// A pose's confidence from the crop: do its joints lie on the hand, just behind its surface?
+pub mod confidence;
 /// Depth frames.
 pub mod depth;
 /// Hand localization: the hand centre from labels, a hint, a previous pose or the frame itself.

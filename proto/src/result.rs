@@ -25,7 +25,7 @@ pub struct StageTimings {
 
 /// The payload of a result sample: the service's one answer to one frame (DESIGN.md §5).
 ///
-/// Size 720 bytes, alignment 8 (pinned by `tests/layout.rs`). Pose fields (`joints` …
+/// Size 728 bytes, alignment 8 (pinned by `tests/layout.rs`). Pose fields (`joints` …
 /// `com`) are meaningful only when [`PoseResult::has_pose`] is 1; they are zero otherwise.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
@@ -83,6 +83,12 @@ pub struct PoseResult {
     /// Mean 3D distance of the 21 estimated joints to the frame's ground-truth joints
     /// (both camera mm, DESIGN.md §1 order), mm; 0 when `has_gt_error` is 0.
     pub gt_error_mm: f32,
+    /// How well the pose agrees with the frame's depth, in [0, 1] (1: every joint lies on the
+    /// hand's silhouette just behind its surface; docs/DESIGN.md §5); 0 without a pose. It
+    /// ranks frames (a higher value has the smaller error on average), it is not a probability.
+    pub confidence: f32,
+    /// Zero; keeps `reason_text` 8-aligned.
+    pub reserved: u32,
     /// Human-readable reason, UTF-8, NUL-padded ([`PoseResult::reason_text`]).
     pub reason_text: [u8; REASON_TEXT_LEN],
 }
@@ -112,6 +118,8 @@ impl Default for PoseResult {
             com: [0.0; 3],
             has_gt_error: 0,
             gt_error_mm: 0.0,
+            confidence: 0.0,
+            reserved: 0,
             reason_text: [0; REASON_TEXT_LEN],
         }
     }

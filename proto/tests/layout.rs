@@ -27,7 +27,7 @@ macro_rules! pin {
 
 #[test]
 fn wire_version_is_pinned() {
-    assert_eq!(WIRE_VERSION, 3);
+    assert_eq!(WIRE_VERSION, 4);
     assert_eq!(NUM_JOINTS, 21);
     assert_eq!(NUM_PARAMS, 61);
     assert_eq!(REASON_TEXT_LEN, 64);
@@ -97,7 +97,7 @@ fn stage_timings_layout() {
 
 #[test]
 fn pose_result_layout() {
-    pin!(PoseResult, size 720, align 8, [
+    pin!(PoseResult, size 728, align 8, [
         wire_version: u32 => 0,
         stream: u32 => 4,
         sequence: u64 => 8,
@@ -120,7 +120,9 @@ fn pose_result_layout() {
         com: [f32; 3] => 636,
         has_gt_error: u32 => 648,
         gt_error_mm: f32 => 652,
-        reason_text: [u8; 64] => 656,
+        confidence: f32 => 656,
+        reserved: u32 => 660,
+        reason_text: [u8; 64] => 664,
     ]);
 }
 

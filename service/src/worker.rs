@@ -25,6 +25,7 @@ use std::sync::{Arc, Mutex};
 use std::time::Duration;
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
+use kinehand_depth::confidence::depth_agreement;
 use kinehand_depth::localize::{LocalizeConfig, LocalizeError, Localizer, PixelBox};
 use kinehand_depth::preprocess::{
     Crop, CubeConfig, CubeFrame, PixelWindow, PreprocessError, Preprocessor,
@@ -360,8 +361,17 @@ impl Worker {
             let mut fallback = p.result;
             // Result assembly runs outside the cascade's guard: a panic here must still give
             // the frame its one answer.
+            let crop = (&b.frames[i], &b.images[i * INPUT_LEN..(i + 1) * INPUT_LEN]);
             let assembled = catch_unwind(AssertUnwindSafe(|| {
-                self.assemble(p, &b.estimates[i], n, inference_ns, failure.as_ref(), t1)
+                self.assemble(
+                    p,
+                    &b.estimates[i],
+                    crop,
+                    n,
+                    inference_ns,
+                    failure.as_ref(),
+                    t1,
+                )
             }));
             match assembled {
                 Ok(r) => self.answer(stream_idx, arrival, r),
@@ -388,12 +398,14 @@ impl Worker {
         b.pending = pending;
     }
 
-    /// The result of one frame of a batch that ran (or failed with `failure`); sets the
-    /// stream's track from a pose.
+    /// The result of one frame of a batch that ran (or failed with `failure`) on `crop` (its
+    /// geometry and image); sets the stream's track from a pose.
+    #[allow(clippy::too_many_arguments)]
     fn assemble(
         &self,
         p: Pending,
         e: &Estimate,
+        crop: (&CubeFrame, &[f32]),
         n: usize,
         inference_ns: u64,
         failure: Option<&(Reason, TextBuf)>,
@@ -434,6 +446,7 @@ impl Worker {
         r.alpha_z = e.alpha_z_rad as f32;
         r.scale = e.scale as f32;
         r.has_pose = 1;
+        r.confidence = depth_agreement(crop.0, crop.1, &e.joints_camera_mm);
         if let Some(truth) = p.ground_truth.get() {
             r.set_gt_error(truth);
         }

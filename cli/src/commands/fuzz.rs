@@ -74,6 +74,7 @@ impl Bases {
             key_poses: 3,
             background: true,
             motion_fps: 0.0,
+            still: false,
         };
         let lp = FrameLoop::synth(&args)?;
         let k = lp.intrinsics;

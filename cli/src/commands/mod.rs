@@ -9,6 +9,7 @@ pub mod golden;
 pub mod hand_demo;
 pub mod record;
 pub mod score;
+pub mod smoothing;
 pub mod soak;
 pub mod study;
 pub mod view;

@@ -197,6 +197,7 @@ impl FrameLoop {
         })?;
         let keys: Vec<_> = (0..args.key_poses as u64)
             .map(|k| {
+                let k = if args.still { 0 } else { k };
                 synth
                     .sampler()
                     .sample(args.seed, args.subject, args.motion_seed, k)
@@ -234,11 +235,16 @@ impl FrameLoop {
         }
         out.motion_fps = (args.motion_fps > 0.0).then_some(args.motion_fps);
         out.description = format!(
-            "synthetic loop: {n} frames ({} MB) of subject {} (seed {}, k {}) moving through {k} key poses (motion seed {}), {}×{} {} camera{}, rendered in {:.2} s",
+            "synthetic loop: {n} frames ({} MB) of subject {} (seed {}, k {}) {} (motion seed {}), {}×{} {} camera{}, rendered in {:.2} s",
             out.bytes() / 1_000_000,
             args.seed * 1000 + u64::from(args.subject),
             args.seed,
             args.subject,
+            if args.still {
+                "holding one pose".to_string()
+            } else {
+                format!("moving through {k} key poses")
+            },
             args.motion_seed,
             intrinsics.width,
             intrinsics.height,

@@ -9,6 +9,8 @@ pub mod recorder;
 pub mod sender;
 pub mod service;
 pub mod tally;
+#[cfg(feature = "rerun")]
+pub mod viewer;
 
 pub use device::send_camera;
 pub use frames::FrameLoop;

@@ -19,6 +19,21 @@ pub struct Tally {
     gt_sum_mm: f64,
     gt_count: u64,
     gt_max_mm: f32,
+    /// Per confidence bin (width 1 / [`CONFIDENCE_BINS`]): results with a ground-truth error
+    /// and the sum of their errors, for [`Tally::confidence_ranking`].
+    by_confidence: Box<[(u64, f64); CONFIDENCE_BINS + 1]>,
+}
+
+/// Bins of [`Tally`]'s confidence histogram: 0.001 wide.
+const CONFIDENCE_BINS: usize = 1000;
+
+/// How a confidence ranks frames: the mean error of the most confident 90 % and of the least
+/// confident 10 % of the results with ground truth.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct ConfidenceRanking {
+    pub top_90_mm: f64,
+    pub bottom_10_mm: f64,
+    pub results: u64,
 }
 
 impl Default for Tally {
@@ -32,6 +47,7 @@ impl Default for Tally {
             gt_sum_mm: 0.0,
             gt_count: 0,
             gt_max_mm: 0.0,
+            by_confidence: Box::new([(0, 0.0); CONFIDENCE_BINS + 1]),
         }
     }
 }
@@ -49,6 +65,12 @@ impl Tally {
             self.gt_sum_mm += f64::from(e);
             self.gt_count += 1;
             self.gt_max_mm = self.gt_max_mm.max(e);
+            if r.has_pose == 1 && r.confidence.is_finite() {
+                let bin = (r.confidence.clamp(0.0, 1.0) * CONFIDENCE_BINS as f32).round() as usize;
+                let b = &mut self.by_confidence[bin];
+                b.0 += 1;
+                b.1 += f64::from(e);
+            }
         }
     }
 
@@ -59,6 +81,33 @@ impl Tally {
         self.gt_sum_mm = 0.0;
         self.gt_count = 0;
         self.gt_max_mm = 0.0;
+        self.by_confidence.fill((0, 0.0));
+    }
+
+    /// The mean error of the most confident 90 % of the results with ground truth against the
+    /// least confident 10 % (results in the bin on the boundary are split between both at the
+    /// bin's mean error); `None` below ten such results.
+    pub fn confidence_ranking(&self) -> Option<ConfidenceRanking> {
+        let n: u64 = self.by_confidence.iter().map(|b| b.0).sum();
+        if n < 10 {
+            return None;
+        }
+        let bottom_n = n as f64 * 0.1;
+        let (mut taken, mut bottom_sum, mut all_sum) = (0.0f64, 0.0f64, 0.0f64);
+        for &(count, sum) in self.by_confidence.iter() {
+            all_sum += sum;
+            if count == 0 || taken >= bottom_n {
+                continue;
+            }
+            let part = (bottom_n - taken).min(count as f64);
+            bottom_sum += sum * part / count as f64;
+            taken += part;
+        }
+        Some(ConfidenceRanking {
+            top_90_mm: (all_sum - bottom_sum) / (n as f64 - bottom_n),
+            bottom_10_mm: bottom_sum / bottom_n,
+            results: n,
+        })
     }
 
     pub fn received(&self) -> u64 {
@@ -176,6 +225,13 @@ impl Tally {
             }
             None => s.push_str("  mean joint error vs ground truth: no frames with ground truth\n"),
         }
+        if let Some(c) = self.confidence_ranking() {
+            let _ = writeln!(
+                s,
+                "  confidence: mean error of the most confident 90 % {:.1} mm, of the least confident 10 % {:.1} mm ({} results)",
+                c.top_90_mm, c.bottom_10_mm, c.results
+            );
+        }
         s
     }
 }
@@ -269,5 +325,49 @@ impl Watcher {
             }
         }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn result(confidence: f32, error_mm: f32) -> PoseResult {
+        PoseResult {
+            has_pose: 1,
+            has_gt_error: 1,
+            gt_error_mm: error_mm,
+            confidence,
+            ..PoseResult::default()
+        }
+    }
+
+    #[test]
+    fn the_confidence_ranking_splits_at_ten_percent() {
+        let mut t = Tally::default();
+        // 18 good frames (confidence 0.9, 10 mm) and 2 bad ones (0.2, 40 mm).
+        for _ in 0..18 {
+            t.record(&result(0.9, 10.0), 0);
+        }
+        for _ in 0..2 {
+            t.record(&result(0.2, 40.0), 0);
+        }
+        let c = t.confidence_ranking().expect("20 results");
+        assert_eq!(c.results, 20);
+        assert!((c.bottom_10_mm - 40.0).abs() < 1e-9, "{c:?}");
+        assert!((c.top_90_mm - 10.0).abs() < 1e-9, "{c:?}");
+        // A confidence that does not rank: both halves have the mean error.
+        let mut flat = Tally::default();
+        for i in 0..20 {
+            flat.record(&result(0.5, if i % 2 == 0 { 10.0 } else { 30.0 }), 0);
+        }
+        let c = flat.confidence_ranking().expect("20 results");
+        assert!((c.bottom_10_mm - 20.0).abs() < 1e-9 && (c.top_90_mm - 20.0).abs() < 1e-9);
+        // Too few results, or none without a pose.
+        let mut few = Tally::default();
+        few.record(&result(0.5, 10.0), 0);
+        assert_eq!(few.confidence_ranking(), None);
+        t.reset();
+        assert_eq!(t.confidence_ranking(), None);
     }
 }

@@ -7,7 +7,7 @@ use std::process::Command;
 use std::sync::Mutex;
 use std::time::Duration;
 
-use kinehand_tests::process::Proc;
+use kinehand_tests::process::{Finished, Proc};
 
 pub const KINEHAND: &str = env!("CARGO_BIN_EXE_kinehand");
 /// Generous: debug builds, two cores, maybe a training run beside the tests.
@@ -38,4 +38,14 @@ pub fn start_service(prefix: &str) -> Proc {
     let mut service = Proc::spawn("kinehand-service", command);
     service.expect("ready", LIMIT);
     service
+}
+
+/// Asserts that a finished process succeeded, with its output in the message.
+pub fn ok(f: &Finished, what: &str) {
+    assert!(
+        f.status.success(),
+        "{what} failed\nstdout:\n{}\nstderr:\n{}",
+        f.stdout,
+        f.stderr
+    );
 }
