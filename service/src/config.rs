@@ -10,6 +10,7 @@
 //! batch-window-us = 0     # a free worker takes what is queued now, never waits for more
 //! latency-budget-ms = 20
 //! newest-first = []       # streams whose older queued frames give way to their newest
+//! smooth = []             # streams whose joints are One Euro filtered (docs/SMOOTHING.md)
 //! worker-nice = 0         # nice value of the worker threads (above 0: receiver and
 //!                         # publisher wake up ahead of a busy worker)
 //! pin-workers = false     # pin worker i to CPU i (mod the CPUs this process may use)
@@ -97,6 +98,10 @@ pub struct Config {
     /// frames, an older frame of such a stream taken with a newer one is answered `late`
     /// (`superseded`) without any work.
     pub newest_first: Vec<u32>,
+    /// Streams whose published joints are smoothed with the client's One Euro filter
+    /// (`kinehand_client::smoothing`, default settings; docs/SMOOTHING.md), in frame order by
+    /// capture time. Λ and the error against ground truth stay those of the raw estimate.
+    pub smooth: Vec<u32>,
     /// Nice value of the worker threads, 0 to 19. Above 0 the short receiver and publisher
     /// threads (and the application's own) get the CPU first when a busy worker shares it.
     pub worker_nice: i32,
@@ -139,6 +144,7 @@ impl Default for Config {
             batch_window_us: 0,
             latency_budget_ms: 20.0,
             newest_first: Vec::new(),
+            smooth: Vec::new(),
             worker_nice: 0,
             pin_workers: false,
             worker_spin_us: 0,
@@ -231,6 +237,10 @@ pub struct Tuning {
     /// `late`/superseded).
     #[arg(long, value_name = "IDS", value_delimiter = ',')]
     pub newest_first: Option<Vec<u32>>,
+    /// Streams whose joints are One Euro filtered, comma separated (Λ and the ground-truth
+    /// error stay raw).
+    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    pub smooth: Option<Vec<u32>>,
     /// Nice value of the worker threads (0 to 19).
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     pub worker_nice: Option<i32>,
@@ -283,6 +293,15 @@ impl Tuning {
         push(
             "--newest-first",
             self.newest_first.as_ref().map(|ids| {
+                ids.iter()
+                    .map(|i| i.to_string())
+                    .collect::<Vec<_>>()
+                    .join(",")
+            }),
+        );
+        push(
+            "--smooth",
+            self.smooth.as_ref().map(|ids| {
                 ids.iter()
                     .map(|i| i.to_string())
                     .collect::<Vec<_>>()
@@ -381,6 +400,7 @@ impl Config {
         set(&mut self.batch_window_us, &o.tuning.batch_window_us);
         set(&mut self.latency_budget_ms, &o.tuning.latency_budget_ms);
         set(&mut self.newest_first, &o.tuning.newest_first);
+        set(&mut self.smooth, &o.tuning.smooth);
         set(&mut self.worker_nice, &o.tuning.worker_nice);
         set(&mut self.pin_workers, &o.tuning.pin_workers);
         set(&mut self.worker_spin_us, &o.tuning.worker_spin_us);
@@ -469,6 +489,13 @@ impl Config {
             return invalid(
                 "newest-first",
                 format!("{:?}", self.newest_first),
+                &format!("stream {id} is not served (streams = {s:?})"),
+            );
+        }
+        if let Some(id) = self.smooth.iter().find(|id| !s.contains(id)) {
+            return invalid(
+                "smooth",
+                format!("{:?}", self.smooth),
                 &format!("stream {id} is not served (streams = {s:?})"),
             );
         }
@@ -633,6 +660,8 @@ mod tests {
             ("prefix = \"\"", "prefix"),
             ("prefix = \"a b\"", "prefix"),
             ("model-dir = \"\"", "model-dir"),
+            ("newest-first = [3]", "newest-first"),
+            ("smooth = [3]", "smooth"),
         ];
         for (text, key) in cases {
             let c = Config::from_toml(text).unwrap();
@@ -712,6 +741,7 @@ mod tests {
             batch_window_us: Some(1500),
             latency_budget_ms: Some(12.5),
             newest_first: Some(vec![2, 5]),
+            smooth: Some(vec![1]),
             worker_nice: Some(3),
             pin_workers: Some(true),
             worker_spin_us: Some(40),

@@ -388,6 +388,11 @@ impl Service {
             answers: answers_rx,
             counters: Arc::clone(&counters),
             stream_ids: config.streams.clone(),
+            smooth: config
+                .streams
+                .iter()
+                .map(|id| config.smooth.contains(id))
+                .collect(),
             workers: config.workers as u32,
             interval: Duration::from_millis(config.stats_interval_ms),
             stall_limit: Duration::from_nanos(budget_ns.saturating_mul(3))
@@ -453,7 +458,7 @@ impl Service {
         let receiver = spawn("kh-receiver".into(), move || receiver.run())?;
 
         info!(
-            "serving streams {:?} under prefix {:?}: {} worker(s) × {} torch thread(s) on {}, max batch {}, window {} µs, budget {} ms, queue {} frames, {}{}{}",
+            "serving streams {:?} under prefix {:?}: {} worker(s) × {} torch thread(s) on {}, max batch {}, window {} µs, budget {} ms, queue {} frames, {}{}{}{}",
             config.streams,
             config.prefix,
             config.workers,
@@ -468,6 +473,11 @@ impl Service {
                 String::new()
             } else {
                 format!(", newest-first streams {:?}", config.newest_first)
+            },
+            if config.smooth.is_empty() {
+                String::new()
+            } else {
+                format!(", smoothed streams {:?}", config.smooth)
             },
             match (config.worker_nice, config.pin_workers) {
                 (0, false) => String::new(),

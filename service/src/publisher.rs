@@ -11,6 +11,7 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use crossbeam_channel::{Receiver, RecvTimeoutError};
+use kinehand_client::smoothing::{JointFilter, OneEuro};
 use kinehand_client::transport::{ResultSender, StatsSender};
 use kinehand_proto::{
     monotonic_ns, PoseResult, Reason, Stats, Status, StreamCounters, STATS_STREAM_SLOTS,
@@ -149,6 +150,8 @@ pub(crate) struct PublisherThread {
     pub answers: Receiver<Answer>,
     pub counters: Arc<Counters>,
     pub stream_ids: Vec<u32>,
+    /// Per stream index: joints One Euro filtered before publishing.
+    pub smooth: Vec<bool>,
     pub workers: u32,
     pub interval: Duration,
     /// A missing result that holds back later ones this long is given up (only a bug can
@@ -169,6 +172,8 @@ struct State {
     filed: Vec<bool>,
     /// Per stream: results numbered so far (the next [`PoseResult::answer_index`]).
     published: Vec<u64>,
+    /// Per stream: its One Euro filter, for the streams served smoothed.
+    filters: Vec<Option<JointFilter>>,
 }
 
 impl PublisherThread {
@@ -185,6 +190,12 @@ impl PublisherThread {
             publish_errors: 0,
             filed: vec![false; self.senders.len()],
             published: vec![0; self.senders.len()],
+            filters: (0..self.senders.len())
+                .map(|i| {
+                    (self.smooth.get(i) == Some(&true))
+                        .then(|| JointFilter::new(OneEuro::default()))
+                })
+                .collect(),
         };
         let mut last_stats = Instant::now();
         let mut last_counts = st.counts.clone();
@@ -314,6 +325,10 @@ impl PublisherThread {
     /// Stamps, publishes and counts one result (its consumers are woken by [`Self::notify`]).
     /// A result that could not be published counts as a publish error, not as answered.
     fn publish(&self, st: &mut State, idx: usize, mut r: PoseResult) {
+        // In frame order here, as the filter needs.
+        if let (Some(f), true) = (st.filters[idx].as_mut(), r.pose().is_some()) {
+            r.joints = f.filter(r.capture_ns, &r.joints);
+        }
         let now = monotonic_ns();
         r.published_ns = now;
         r.timings.total_ns = now.saturating_sub(r.received_ns);

@@ -1,8 +1,8 @@
 //! The service as a real process over real shared memory, with a real (untrained) exported
 //! cascade: every frame answered once and in order, several consumers of one stream, a burst
 //! from a producer that exits at once, malformed frames, a bad model, two streams, a killed
-//! consumer, overload under a small budget, a newest-first stream, a killed and restarted
-//! service.
+//! consumer, overload under a small budget, a newest-first stream, a smoothed stream, a killed
+//! and restarted service.
 //!
 //! Every test uses its own iceoryx2 prefix, bounds every wait, and kills its children when it
 //! ends, passing or failing ([`Proc`]). The tests take turns (one service at a time), so the
@@ -666,6 +666,67 @@ fn a_newest_first_stream_answers_overtaken_frames_superseded_and_serves_the_newe
         }
     }
     panic!("three bursts of {N} frames on one worker and no frame was superseded");
+}
+
+#[test]
+fn a_smoothed_stream_publishes_the_one_euro_filter_of_the_raw_joints() {
+    let _turn = serial();
+    let prefix = unique_prefix("svc-smooth");
+    // One worker at batch 1: both streams' identical frames give identical raw estimates.
+    let _svc = service(
+        &prefix,
+        &[
+            "--streams",
+            "0,1",
+            "--smooth",
+            "1",
+            "--workers",
+            "1",
+            "--max-batch",
+            "1",
+            "--latency-budget-ms",
+            "30000",
+        ],
+    );
+    let (c0, c1) = (
+        Consumer::new(&prefix, 0).expect("consumer 0"),
+        Consumer::new(&prefix, 1).expect("consumer 1"),
+    );
+    let (mut p0, mut p1) = (producer(&prefix, 0), producer(&prefix, 1));
+    const N: u64 = 30;
+    let hint = HandHint::com_uvd(300.0, 240.0, 455.0);
+    let raw = exchange(&c0, N, 1, |i| send_frame(&mut p0, i, hint));
+    let smooth = exchange(&c1, N, 1, |i| send_frame(&mut p1, i, hint));
+    assert_in_order(&raw, 0);
+    assert_in_order(&smooth, 1);
+    let mut filter = kinehand_client::smoothing::JointFilter::new(Default::default());
+    let mut moved = 0.0f64;
+    for (r, s) in raw.iter().zip(&smooth) {
+        assert_eq!((r.status, s.status), (Status::OK, Status::OK));
+        assert_eq!(
+            r.params, s.params,
+            "frame {}: the same raw estimate, Λ unfiltered",
+            r.sequence
+        );
+        let expect = filter.filter(s.capture_ns, &r.joints);
+        for (j, (e, got)) in expect.iter().zip(&s.joints).enumerate() {
+            for c in 0..3 {
+                assert!(
+                    (e[c] - got[c]).abs() < 1e-3,
+                    "frame {} joint {j}: {} published, {} expected",
+                    s.sequence,
+                    got[c],
+                    e[c]
+                );
+                moved += f64::from((got[c] - r.joints[j][c]).abs());
+            }
+        }
+    }
+    // The frames change every time, so the filter must have moved the joints.
+    assert!(
+        moved > 1.0,
+        "smoothing changed the joints by {moved} mm in all"
+    );
 }
 
 #[test]
