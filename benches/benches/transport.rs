@@ -78,7 +78,11 @@ fn iceoryx2_responder(
 /// The next result: slept for on the event, or polled for until [`WAIT`].
 fn next_result(consumer: &Consumer, wait: Wait) -> PoseResult {
     match wait {
-        Wait::Events => consumer.next(WAIT).expect("receive").expect("a reply"),
+        Wait::Events => consumer
+            .next(WAIT)
+            .expect("receive")
+            .result()
+            .expect("a reply"),
         Wait::Spin => {
             let start = Instant::now();
             loop {
@@ -103,8 +107,13 @@ fn iceoryx2_round_trip(c: &mut Criterion, sizes: &[(u32, u32)], wait: Wait) {
     ready.recv_timeout(WAIT).expect("responder ready");
     let consumer = Consumer::new(&prefix, 0).expect("consumer");
     let (max_w, max_h) = *sizes.iter().max().expect("sizes");
-    let mut producer = Producer::new(&prefix, 0, max_w, max_h).expect("producer");
-    producer.set_intrinsics(475.065948, 475.065857, 315.944855, 245.287079);
+    let mut producer = Producer::builder(&prefix)
+        .max_size(max_w, max_h)
+        .intrinsics(Intrinsics::new(
+            475.065948, 475.065857, 315.944855, 245.287079,
+        ))
+        .create()
+        .expect("producer");
 
     let answer = |producer: &mut Producer, loan: FrameLoan| {
         let sequence = producer.send(loan).expect("send");

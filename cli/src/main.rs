@@ -48,6 +48,9 @@ enum Command {
     Fuzz(commands::fuzz::FuzzArgs),
     /// Soak: service, camera and consumer for minutes; memory, fds and shared memory watched.
     Soak(commands::soak::SoakArgs),
+    /// Shape lock-in: the mean joint error and the bone-length wobble of unseen subjects'
+    /// synthetic motion through the service, without lock-in and with it (FKINE or IK).
+    LockIn(commands::lockin::LockInArgs),
     /// Smoothing and prediction: the client's One Euro filter and pose_at measured on a still
     /// and a moving synthetic hand through the service (jitter, lag, prediction error).
     Smoothing(commands::smoothing::SmoothingArgs),
@@ -99,6 +102,7 @@ fn run() -> anyhow::Result<()> {
         Command::Bench(a) => commands::bench::run(a),
         Command::Fuzz(a) => commands::fuzz::run(a),
         Command::Soak(a) => commands::soak::run(a),
+        Command::LockIn(a) => commands::lockin::run(a),
         Command::Smoothing(a) => commands::smoothing::run(a),
         Command::Record(a) => commands::record::run(a),
         Command::Recording(c) => commands::record::run_recording(c),

@@ -5,9 +5,31 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
 use kinehand_proto::{PoseResult, Stats, WireJoints, WIRE_VERSION};
 
-use crate::error::Result;
+use crate::error::{CreateError, ReceiveError, TransportError};
 use crate::smoothing::{OneEuro, PosePredictor};
 use crate::transport::{self as tp, EventService, Ipc, Receiver, ResultsService, StatsService};
+
+/// What [`Consumer::next`] got.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Next<T = PoseResult> {
+    /// A result (of this client's wire version).
+    Result(T),
+    /// Nothing came within the timeout.
+    Timeout,
+    /// A signal interrupted the wait (so an application's Ctrl-C handler gets control back
+    /// at once, not after the whole timeout).
+    Interrupted,
+}
+
+impl<T> Next<T> {
+    /// The result, if one came (for callers to whom a timeout and an interrupt are alike).
+    pub fn result(self) -> Option<T> {
+        match self {
+            Next::Result(r) => Some(r),
+            Next::Timeout | Next::Interrupted => None,
+        }
+    }
+}
 
 /// Receives the pose results of one stream, in frame order.
 ///
@@ -47,7 +69,7 @@ pub struct Consumer {
 impl Consumer {
     /// Subscribes to the results of `stream` under `prefix`. Works before the service runs
     /// and across service restarts: iceoryx2 connects to whichever publisher appears.
-    pub fn new(prefix: &str, stream: u32) -> Result<Self> {
+    pub fn new(prefix: &str, stream: u32) -> Result<Self, CreateError> {
         let node = tp::node("kinehand-consumer")?;
         let (results, event) = tp::open_results(&node, prefix, stream)?;
         let receiver = Receiver::new(&results, &event)?;
@@ -68,25 +90,35 @@ impl Consumer {
         self.stream
     }
 
-    /// The next result, waiting up to `timeout`; `Ok(None)` when none came in time (or a
-    /// signal interrupted the wait, so a Ctrl-C handler of the application gets control).
-    /// A result of another wire version is an [`Error::WireVersion`](crate::Error::WireVersion)
-    /// (and counted as taken).
-    pub fn next(&self, timeout: Duration) -> Result<Option<PoseResult>> {
-        self.receiver
-            .next(timeout)?
-            .map(|r| self.note(r))
-            .transpose()
+    /// The next result, waiting up to `timeout`: [`Next::Result`], [`Next::Timeout`] when
+    /// none came in time, or [`Next::Interrupted`] when a signal interrupted the wait. A
+    /// result of another wire version is a [`ReceiveError::WireVersion`] (and counted as
+    /// taken).
+    pub fn next(&self, timeout: Duration) -> Result<Next, ReceiveError> {
+        Ok(match self.receiver.next(timeout)? {
+            Next::Result(r) => Next::Result(self.note(r)?),
+            Next::Timeout => Next::Timeout,
+            Next::Interrupted => Next::Interrupted,
+        })
     }
 
     /// The next result if one is queued, without waiting.
-    pub fn try_next(&self) -> Result<Option<PoseResult>> {
+    pub fn try_next(&self) -> Result<Option<PoseResult>, ReceiveError> {
         self.receiver.try_next()?.map(|r| self.note(r)).transpose()
+    }
+
+    /// Waits up to `timeout` until a service publishes this stream's results; `true` when
+    /// one does (at once if it already runs), `false` when the time ran out. A service
+    /// restart in between is not noticed: receiving goes on with the new one by itself.
+    pub fn wait_for_service(&self, timeout: Duration) -> bool {
+        crate::transport::wait_until(timeout, || {
+            self._services.0.dynamic_config().number_of_publishers() > 0
+        })
     }
 
     /// Drains the queue and returns the newest result (for a renderer that only wants the
     /// current pose); `Ok(None)` when nothing was queued.
-    pub fn latest(&self) -> Result<Option<PoseResult>> {
+    pub fn latest(&self) -> Result<Option<PoseResult>, ReceiveError> {
         let mut last = None;
         while let Some(r) = self.receiver.try_next()? {
             last = Some(self.note(r)?);
@@ -126,7 +158,7 @@ impl Consumer {
     }
 
     /// Counts `r` (missed results, frames lost) and checks its wire version.
-    fn note(&self, r: PoseResult) -> Result<PoseResult> {
+    fn note(&self, r: PoseResult) -> Result<PoseResult, ReceiveError> {
         if let Some(last) = self.last_index.get() {
             if r.answer_index > last {
                 self.missed
@@ -136,7 +168,7 @@ impl Consumer {
         self.last_index.set(Some(r.answer_index));
         self.frames_lost.set(r.frames_lost);
         if r.wire_version != WIRE_VERSION {
-            return Err(crate::Error::WireVersion {
+            return Err(ReceiveError::WireVersion {
                 found: r.wire_version,
                 expected: WIRE_VERSION,
             });
@@ -172,7 +204,7 @@ pub struct StatsConsumer {
 
 impl StatsConsumer {
     /// Subscribes to the stats under `prefix`.
-    pub fn new(prefix: &str) -> Result<Self> {
+    pub fn new(prefix: &str) -> Result<Self, CreateError> {
         let node = tp::node("kinehand-stats")?;
         let (stats, event) = tp::open_stats(&node, prefix)?;
         let receiver = Receiver::new(&stats, &event)?;
@@ -184,12 +216,12 @@ impl StatsConsumer {
     }
 
     /// The next stats message, waiting up to `timeout`.
-    pub fn next(&self, timeout: Duration) -> Result<Option<Stats>> {
+    pub fn next(&self, timeout: Duration) -> Result<Next<Stats>, TransportError> {
         self.receiver.next(timeout)
     }
 
     /// The newest stats message queued, if any.
-    pub fn latest(&self) -> Result<Option<Stats>> {
+    pub fn latest(&self) -> Result<Option<Stats>, TransportError> {
         self.receiver.latest()
     }
 }

@@ -178,9 +178,14 @@ fn produce(args: &Args) -> AnyResult<ExitCode> {
     let linger =
         Duration::from_secs_f64(args.get("linger-s", Producer::DEFAULT_LINGER.as_secs_f64())?);
 
-    let mut producer = Producer::new(&prefix, stream, width, height)?;
-    producer.set_intrinsics(475.065948, 475.065857, 315.944855, 245.287079);
-    producer.set_linger(linger);
+    let mut producer = Producer::builder(&prefix)
+        .stream(stream)
+        .max_size(width, height)
+        .intrinsics(Intrinsics::new(
+            475.065948, 475.065857, 315.944855, 245.287079,
+        ))
+        .linger(linger)
+        .create()?;
     // Created before the first frame so that no result can pass unseen.
     let consumer = if lockstep {
         Some(Consumer::new(&prefix, stream)?)
@@ -201,9 +206,11 @@ fn produce(args: &Args) -> AnyResult<ExitCode> {
         {
             row[w / 3..2 * w / 3].fill(700);
         }
-        let header = frame.header_mut();
-        header.user_tag = i;
-        header.hint = HandHint::com_uvd(width as f32 / 2.0, height as f32 / 2.0, 700.0);
+        frame.set_tag(i).set_hint(HandHint::com_uvd(
+            width as f32 / 2.0,
+            height as f32 / 2.0,
+            700.0,
+        ));
         let sequence = producer.send(frame)?;
         if let Some(consumer) = &consumer {
             let deadline = Instant::now() + Duration::from_secs(10);
@@ -211,6 +218,7 @@ fn produce(args: &Args) -> AnyResult<ExitCode> {
                 let left = deadline.saturating_duration_since(Instant::now());
                 let result = consumer
                     .next(left)?
+                    .result()
                     .ok_or_else(|| format!("no result for frame {sequence} within 10 s"))?;
                 if result.sequence == sequence {
                     rtts.push(result.age_ns(monotonic_ns()));
@@ -246,7 +254,7 @@ fn consume(args: &Args) -> AnyResult<ExitCode> {
     println!("ready");
     let mut got = 0u64;
     while got < count {
-        match consumer.next(timeout)? {
+        match consumer.next(timeout)?.result() {
             Some(r) => {
                 println!("result {} {}", r.sequence, r.status);
                 got += 1;

@@ -5,16 +5,25 @@
 //! It links iceoryx2 and the wire types ([`kinehand_proto`]) and nothing heavier — no
 //! libtorch, no hand model — so an application stays small.
 //!
-//! - [`Producer`] (camera side): loan a frame buffer in shared memory, fill header and pixels
-//!   in place, send. Sequence numbers and capture times are filled in unless set.
+//! - [`Producer`] (camera side, [`Producer::builder`]): loan a frame buffer in shared memory,
+//!   fill the pixels in place and set what the application knows (hint, ground truth, tag,
+//!   capture time), send. Sequence numbers and capture times are filled in unless set.
 //! - [`Consumer`] (application side): results of one stream in frame order — blocking
-//!   [`Consumer::next`] with a timeout, [`Consumer::try_next`], [`Consumer::latest`].
+//!   [`Consumer::next`] with a timeout ([`Next`]: a result, a timeout or an interrupt),
+//!   [`Consumer::try_next`], [`Consumer::latest`]; [`Decode::outcome`] turns a result into an
+//!   [`Outcome`] (a pose, or why not).
+//! - Both wait for the service with `wait_for_service(timeout)`; each operation has its own
+//!   error type ([`CreateError`], [`SendError`], [`ReceiveError`]).
+//! - `openxr` (cargo feature `openxr`): the 26 OpenXR joints of a result, with orientations
+//!   and radii, from its Λ through the hand model.
 //! - [`smoothing`]: a One Euro filter for the joints, and poses at a requested time
 //!   ([`Consumer::pose_at`]: interpolated between results or extrapolated forward).
 //! - [`StatsConsumer`]: the service's once-a-second [`Stats`](kinehand_proto::Stats).
-//! - [`transport`]: the service names, quality-of-service settings and the service-side
-//!   ports ([`FrameReceiver`](transport::FrameReceiver),
-//!   [`ResultSender`](transport::ResultSender)), shared by every side so they always agree.
+//! - [`transport`]: the services' quality-of-service settings, shared by every side so they
+//!   always agree. The service-side ports (`FrameReceiver`, `ResultSender`, `StatsSender`),
+//!   node tools, the raw header of a loan and the `echo` stand-in are not part of an
+//!   application's API: they come with the cargo feature `service-side`, which the service
+//!   and the tools turn on.
 //!
 //! Every frame gets exactly one [`PoseResult`](kinehand_proto::PoseResult) with the frame's
 //! sequence number and a [`Status`](kinehand_proto::Status); all times are `CLOCK_MONOTONIC`
@@ -25,16 +34,21 @@
 //! A camera process:
 //!
 //! ```no_run
+//! use std::time::Duration;
 //! use kinehand_client::prelude::*;
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! let mut producer = Producer::new(DEFAULT_PREFIX, 0, 640, 480)?;
-//! producer.set_intrinsics(475.065948, 475.065857, 315.944855, 245.287079);
+//! let mut producer = Producer::builder(DEFAULT_PREFIX)
+//!     .stream(0)
+//!     .max_size(640, 480)
+//!     .intrinsics(Intrinsics::new(475.065948, 475.065857, 315.944855, 245.287079))
+//!     .create()?;
+//! producer.wait_for_service(Duration::from_secs(5));
 //! loop {
 //!     let mut frame = producer.loan(640, 480)?;
 //!     // The camera driver writes straight into shared memory.
 //!     frame.pixels_mut().fill(800);
-//!     frame.header_mut().hint = HandHint::com_uvd(320.0, 240.0, 800.0);
+//!     frame.set_hint(HandHint::com_uvd(320.0, 240.0, 800.0));
 //!     let sequence = producer.send(frame)?;
 //!     # if sequence > 10 { break; }
 //! }
@@ -50,11 +64,17 @@
 //!
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
 //! let consumer = Consumer::new(DEFAULT_PREFIX, 0)?;
-//! while let Some(result) = consumer.next(Duration::from_secs(1))? {
+//! if !consumer.wait_for_service(Duration::from_secs(5)) {
+//!     eprintln!("no kinehand service is running yet");
+//! }
+//! while let Next::Result(result) = consumer.next(Duration::from_secs(1))? {
 //!     let latency_ms = result.age_ns(monotonic_ns()) as f64 * 1e-6;
-//!     match result.pose() {
-//!         Some(joints) => println!("#{} wrist at {:?} mm, {latency_ms:.2} ms", result.sequence, joints[0]),
-//!         None => println!("#{} {}: {}", result.sequence, result.status, result.reason_text()),
+//!     match result.outcome() {
+//!         Outcome::Pose(p) => println!(
+//!             "#{} wrist at {:?} mm, confidence {:.2}, {latency_ms:.2} ms",
+//!             result.sequence, p.joints[0], p.confidence
+//!         ),
+//!         other => println!("#{} no pose: {:?}", result.sequence, other.why()),
 //!     }
 //! }
 //! # Ok(())
@@ -62,10 +82,10 @@
 //! ```
 //!
 //! Between them runs the service — or, for trying the library without a model,
-//! `kinehand-echo serve` (this crate's binary, the program in [`echo`]), which answers every
+//! `kinehand-echo serve` (this crate's binary with the `service-side` feature), which answers every
 //! frame after validating it (ground truth or the hint's centre stands in for the pose).
 //! `examples/pipeline.rs` is this example runnable (`-- producer` / `-- consumer`, one
-//! terminal each, with `cargo run -p kinehand-client --bin kinehand-echo -- serve` in a
+//! terminal each, with `cargo run -p kinehand-client --features service-side --bin kinehand-echo -- serve` in a
 //! third); `client/tests/example.rs` runs it so, as three real processes, and the workspace's
 //! `tests/tests/client_processes.rs` also kills a consumer with SIGKILL to show that the
 //! others carry on and a new consumer attaches.
@@ -88,22 +108,31 @@
 #![forbid(unsafe_code)]
 
 mod consumer;
+#[cfg(feature = "service-side")]
 pub mod echo;
 mod error;
+#[cfg(feature = "openxr")]
+pub mod openxr;
+mod outcome;
 mod producer;
 pub mod smoothing;
 pub mod transport;
 
-pub use consumer::{Consumer, StatsConsumer};
-pub use error::{Error, Result};
-pub use producer::{FrameLoan, Producer};
+pub use consumer::{Consumer, Next, StatsConsumer};
+pub use error::{
+    CreateError, Error, FrameSizeError, ReceiveError, Result, SendError, TransportError,
+};
+pub use outcome::{Decode, Outcome, Pose, Why};
+pub use producer::{FrameLoan, Intrinsics, Producer, ProducerBuilder};
 
 pub use kinehand_proto as proto;
 
 /// The common imports: the client types and the wire types.
 pub mod prelude {
     pub use crate::smoothing::{JointFilter, OneEuro, PosePredictor};
-    pub use crate::{Consumer, Error, FrameLoan, Producer, StatsConsumer};
+    pub use crate::{
+        Consumer, Decode, Error, FrameLoan, Intrinsics, Next, Outcome, Producer, StatsConsumer,
+    };
     pub use kinehand_proto::{
         monotonic_ns, unique_prefix, BadFrameReason, FrameHeader, GroundTruth, HandHint, Hint,
         PoseResult, Reason, Stats, Status, DEFAULT_PREFIX, JOINT_NAMES, NUM_JOINTS, WIRE_VERSION,

@@ -5,10 +5,101 @@ use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
-use kinehand_proto::{monotonic_ns, FrameHeader, PoseResult, MAX_HEIGHT, MAX_PIXELS, MAX_WIDTH};
+use kinehand_proto::{
+    monotonic_ns, FrameHeader, GroundTruth, HandHint, PoseResult, WireJoints, MAX_HEIGHT,
+    MAX_PIXELS, MAX_WIDTH,
+};
 
-use crate::error::{transport, Error, Result};
+use crate::error::{transport, CreateError, FrameSizeError, SendError};
 use crate::transport::{self as tp, EventService, FramesService, Ipc, ResultsService};
+
+/// A pinhole camera's intrinsics, pixels: focal lengths and principal point (DESIGN.md §1:
+/// x right, y down, so both focal lengths are positive).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Intrinsics {
+    /// Focal length x.
+    pub fx: f64,
+    /// Focal length y.
+    pub fy: f64,
+    /// Principal point x.
+    pub cx: f64,
+    /// Principal point y.
+    pub cy: f64,
+}
+
+impl Intrinsics {
+    /// NYU's depth camera (Kinect v1 class, 640×480), with y down (DESIGN.md §1).
+    pub const NYU: Intrinsics = Intrinsics {
+        fx: 588.03,
+        fy: 587.07,
+        cx: 320.0,
+        cy: 240.0,
+    };
+
+    /// Intrinsics from focal lengths and principal point.
+    pub fn new(fx: f64, fy: f64, cx: f64, cy: f64) -> Self {
+        Self { fx, fy, cx, cy }
+    }
+}
+
+/// Settings of a [`Producer`] ([`Producer::builder`]).
+#[derive(Debug, Clone)]
+pub struct ProducerBuilder {
+    prefix: String,
+    stream: u32,
+    max_size: (u32, u32),
+    intrinsics: Option<Intrinsics>,
+    depth_unit_mm: f32,
+    linger: Duration,
+}
+
+impl ProducerBuilder {
+    /// The stream to write (default 0).
+    pub fn stream(mut self, stream: u32) -> Self {
+        self.stream = stream;
+        self
+    }
+
+    /// The largest frame, preallocated (default 640×480). Larger frames still go, at the
+    /// cost of one allocation ([`Producer`]).
+    pub fn max_size(mut self, width: u32, height: u32) -> Self {
+        self.max_size = (width, height);
+        self
+    }
+
+    /// The camera's intrinsics, written into every frame. Without them frames are answered
+    /// `bad-frame` (bad intrinsics) unless each loan's header gets its own.
+    pub fn intrinsics(mut self, k: Intrinsics) -> Self {
+        self.intrinsics = Some(k);
+        self
+    }
+
+    /// Millimetres per depth unit (default 1.0).
+    pub fn depth_unit_mm(mut self, depth_unit_mm: f32) -> Self {
+        self.depth_unit_mm = depth_unit_mm;
+        self
+    }
+
+    /// How long dropping the producer waits, at most, for the answer to its last frame
+    /// (default [`Producer::DEFAULT_LINGER`]; see [`Producer::flush`]).
+    pub fn linger(mut self, linger: Duration) -> Self {
+        self.linger = linger;
+        self
+    }
+
+    /// Creates the producer: its shared memory, and its subscription to the stream's
+    /// results (to see the answers to its frames).
+    pub fn create(self) -> Result<Producer, CreateError> {
+        let (w, h) = self.max_size;
+        let mut p = Producer::create(&self.prefix, self.stream, w, h)?;
+        if let Some(k) = self.intrinsics {
+            p.set_intrinsics(k);
+        }
+        p.template.depth_unit_mm = self.depth_unit_mm;
+        p.linger = self.linger;
+        Ok(p)
+    }
+}
 
 /// Writes depth frames of one stream into shared memory (camera side).
 ///
@@ -66,8 +157,53 @@ impl FrameLoan {
         self.sample.user_header()
     }
 
-    /// The header, to fill in place.
-    pub fn header_mut(&mut self) -> &mut FrameHeader {
+    /// Where the hand is, when the application knows ([`HandHint::com_uvd`],
+    /// [`HandHint::bounding_box`]); without one the service finds the hand itself.
+    pub fn set_hint(&mut self, hint: HandHint) -> &mut Self {
+        self.sample.user_header_mut().hint = hint;
+        self
+    }
+
+    /// The true joints (camera mm, DESIGN.md §1 order), for synthetic or labelled frames:
+    /// the result then carries its error against them ([`PoseResult::gt_error`]).
+    pub fn set_ground_truth(&mut self, joints: &WireJoints) -> &mut Self {
+        self.sample.user_header_mut().ground_truth = GroundTruth::new(*joints);
+        self
+    }
+
+    /// A value of the application's own, echoed in the result's `user_tag` (e.g. a frame
+    /// index of a recording).
+    pub fn set_tag(&mut self, tag: u64) -> &mut Self {
+        self.sample.user_header_mut().user_tag = tag;
+        self
+    }
+
+    /// The capture time, `CLOCK_MONOTONIC` ns (left at 0, [`Producer::send`] stamps it).
+    /// A camera driver gives the sensor's exposure time here.
+    pub fn set_capture_ns(&mut self, capture_ns: u64) -> &mut Self {
+        self.sample.user_header_mut().capture_ns = capture_ns;
+        self
+    }
+
+    /// This frame's intrinsics, when they differ from the producer's (e.g. a camera that
+    /// changed its mode).
+    pub fn set_intrinsics(&mut self, k: Intrinsics) -> &mut Self {
+        self.sample
+            .user_header_mut()
+            .set_intrinsics(k.fx, k.fy, k.cx, k.cy);
+        self
+    }
+
+    /// Millimetres per depth unit of this frame, when it differs from the producer's.
+    pub fn set_depth_unit_mm(&mut self, depth_unit_mm: f32) -> &mut Self {
+        self.sample.user_header_mut().depth_unit_mm = depth_unit_mm;
+        self
+    }
+
+    /// The raw wire header, writable: for tools that test the service with malformed
+    /// frames (an application uses the setters above, which cannot make a header lie).
+    #[cfg(feature = "service-side")]
+    pub fn raw_header_mut(&mut self) -> &mut FrameHeader {
         self.sample.user_header_mut()
     }
 
@@ -82,9 +218,9 @@ impl FrameLoan {
     }
 }
 
-fn check_size(width: u32, height: u32) -> Result<()> {
+fn check_size(width: u32, height: u32) -> Result<(), FrameSizeError> {
     if width == 0 || height == 0 || width > MAX_WIDTH || height > MAX_HEIGHT {
-        return Err(Error::FrameSize {
+        return Err(FrameSizeError {
             width,
             height,
             max_width: MAX_WIDTH,
@@ -100,9 +236,36 @@ impl Producer {
     /// enough not to hold up an application that quits while the service is gone.
     pub const DEFAULT_LINGER: Duration = Duration::from_secs(2);
 
-    /// A producer for `stream` under `prefix` ([`kinehand_proto::DEFAULT_PREFIX`] in
-    /// production), with shared memory preallocated for frames up to `max_width × max_height`.
-    pub fn new(prefix: &str, stream: u32, max_width: u32, max_height: u32) -> Result<Self> {
+    /// Settings for a producer under `prefix` ([`kinehand_proto::DEFAULT_PREFIX`] in
+    /// production): stream 0, frames up to 640×480 preallocated, no intrinsics, 1 mm per
+    /// depth unit, until set otherwise.
+    ///
+    /// ```no_run
+    /// # use kinehand_client::{Intrinsics, Producer};
+    /// let producer = Producer::builder("kinehand")
+    ///     .stream(0)
+    ///     .max_size(640, 480)
+    ///     .intrinsics(Intrinsics::new(475.07, 475.07, 315.94, 245.29))
+    ///     .create()?;
+    /// # Ok::<(), kinehand_client::CreateError>(())
+    /// ```
+    pub fn builder(prefix: &str) -> ProducerBuilder {
+        ProducerBuilder {
+            prefix: prefix.to_owned(),
+            stream: 0,
+            max_size: (640, 480),
+            intrinsics: None,
+            depth_unit_mm: 1.0,
+            linger: Self::DEFAULT_LINGER,
+        }
+    }
+
+    fn create(
+        prefix: &str,
+        stream: u32,
+        max_width: u32,
+        max_height: u32,
+    ) -> Result<Self, CreateError> {
         check_size(max_width, max_height)?;
         let node = tp::node("kinehand-producer")?;
         // The results subscriber first: it must exist before the first frame is sent.
@@ -158,7 +321,7 @@ impl Producer {
     /// results coming in frame order, every frame before it. `Ok(true)` when it has (or
     /// nothing is outstanding), `Ok(false)` when the time ran out. Afterwards the frames no
     /// longer need this producer's shared memory, so it may be dropped without losing any.
-    pub fn flush(&mut self, timeout: Duration) -> Result<bool> {
+    pub fn flush(&mut self, timeout: Duration) -> Result<bool, SendError> {
         if self.unanswered.is_none() || self.take_answers()? {
             return Ok(true);
         }
@@ -183,7 +346,7 @@ impl Producer {
     }
 
     /// Takes the queued answers; `true` once the last frame's is among them.
-    fn take_answers(&mut self) -> Result<bool> {
+    fn take_answers(&mut self) -> Result<bool, SendError> {
         while let Some(sample) = self
             .answers
             .receive()
@@ -205,9 +368,17 @@ impl Producer {
             && self.results.dynamic_config().number_of_publishers() > 0
     }
 
+    /// Waits up to `timeout` until a service takes this stream's frames and publishes its
+    /// results; `true` when one does (at once if it already runs), `false` when the time ran
+    /// out. Frames sent before are not lost either way (safe overflow keeps the newest), but
+    /// nobody answers them until a service runs.
+    pub fn wait_for_service(&self, timeout: Duration) -> bool {
+        crate::transport::wait_until(timeout, || self.service_attached())
+    }
+
     /// Sets the intrinsics written into every following loan's header.
-    pub fn set_intrinsics(&mut self, fx: f64, fy: f64, cx: f64, cy: f64) {
-        self.template.set_intrinsics(fx, fy, cx, cy);
+    pub fn set_intrinsics(&mut self, k: Intrinsics) {
+        self.template.set_intrinsics(k.fx, k.fy, k.cx, k.cy);
     }
 
     /// Sets the depth unit (mm per `u16` step) written into every following loan's header.
@@ -229,7 +400,7 @@ impl Producer {
     /// size, the intrinsics and depth unit set on the producer, the next sequence number, and
     /// capture time 0 (= stamp at send). The pixels are zeroed (0 = no measurement), so a
     /// partial fill is still a valid frame.
-    pub fn loan(&mut self, width: u32, height: u32) -> Result<FrameLoan> {
+    pub fn loan(&mut self, width: u32, height: u32) -> Result<FrameLoan, SendError> {
         check_size(width, height)?;
         let len = width as usize * height as usize;
         debug_assert!(len <= MAX_PIXELS);
@@ -248,9 +419,14 @@ impl Producer {
 
     /// Loans a frame and copies `pixels` into it: for replaying recorded frames that already
     /// sit in memory. Prefer [`Producer::loan`] when the camera can write in place.
-    pub fn loan_copy(&mut self, width: u32, height: u32, pixels: &[u16]) -> Result<FrameLoan> {
+    pub fn loan_copy(
+        &mut self,
+        width: u32,
+        height: u32,
+        pixels: &[u16],
+    ) -> Result<FrameLoan, SendError> {
         if pixels.len() as u64 != u64::from(width) * u64::from(height) {
-            return Err(Error::PixelCount {
+            return Err(SendError::PixelCount {
                 got: pixels.len(),
                 width,
                 height,
@@ -265,10 +441,11 @@ impl Producer {
     /// the following loan continues the sequence after this frame's (so setting a sequence
     /// by hand re-bases the counter). Returns the frame's sequence number.
     ///
-    /// Nothing is checked here beyond what the loan guaranteed: a header that lies (about
-    /// its size, its version…) is sent as is and answered `bad-frame` by the service.
-    pub fn send(&mut self, mut loan: FrameLoan) -> Result<u64> {
-        let header = loan.header_mut();
+    /// Nothing is checked here beyond what the loan and its setters guaranteed: values out
+    /// of range (a hint outside the image, intrinsics of zero) are sent as they are and
+    /// answered `bad-frame`, with the reason, by the service.
+    pub fn send(&mut self, mut loan: FrameLoan) -> Result<u64, SendError> {
+        let header = loan.sample.user_header_mut();
         if header.capture_ns == 0 {
             header.capture_ns = monotonic_ns();
         }

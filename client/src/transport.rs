@@ -41,21 +41,23 @@
 use std::fmt::Debug;
 use std::time::{Duration, Instant};
 
-use iceoryx2::node::NodeView;
 use iceoryx2::port::listener::{Listener, ListenerWaitError};
-use iceoryx2::port::notifier::Notifier;
-use iceoryx2::port::publisher::Publisher;
 use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
-use iceoryx2::sample::Sample;
 use iceoryx2::service::builder::publish_subscribe::Builder as PubSubBuilder;
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use kinehand_proto::{
-    frames_service, monotonic_ns, results_service, stats_service, FrameHeader, PoseResult, Stats,
+    frames_service, results_service, stats_service, FrameHeader, PoseResult, Stats,
+};
+#[cfg(feature = "service-side")]
+use {
+    iceoryx2::node::NodeView, iceoryx2::port::notifier::Notifier,
+    iceoryx2::port::publisher::Publisher, iceoryx2::sample::Sample, kinehand_proto::monotonic_ns,
 };
 
-use crate::error::{transport, Error, Result};
+use crate::consumer::Next;
+use crate::error::{transport, CreateError, TransportError};
 
 /// The iceoryx2 service type every kinehand port uses.
 pub type Ipc = ipc_threadsafe::Service;
@@ -68,6 +70,7 @@ pub type StatsService = PubSubFactory<Ipc, Stats, ()>;
 /// The event service paired with a pub-sub service.
 pub type EventService = EventFactory<Ipc>;
 /// A received frame, held zero-copy in shared memory until dropped.
+#[cfg(feature = "service-side")]
 pub type FrameSample = Sample<Ipc, [u16], FrameHeader>;
 
 /// Quality-of-service numbers (see the [module docs](self) for why).
@@ -137,121 +140,142 @@ pub mod qos {
     };
 }
 
-/// Creates an iceoryx2 node named `name` (a label for `iox2 node list`; need not be unique).
-///
-/// Signal handling is disabled: a library must not take SIGINT/SIGTERM away from the
-/// application. Creating a node also removes the resources of dead nodes (iceoryx2's
-/// `cleanup_dead_nodes_on_creation`), which is how a killed client or service is cleaned up
-/// without manual steps; [`cleanup_dead_nodes`] does it again on demand.
-pub fn node(name: &str) -> Result<Node<Ipc>> {
-    let mut builder = NodeBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled);
-    // A name iceoryx2 refuses (too long, odd bytes) only costs the label.
-    if let Ok(node_name) = NodeName::new(name) {
-        builder = builder.name(&node_name);
-    }
-    builder
-        .create::<Ipc>()
-        .map_err(transport("create iceoryx2 node"))
-}
+#[cfg(feature = "service-side")]
+pub use open::{cleanup_dead_nodes, dead_node_pids, node, open_frames, open_results, open_stats};
+#[cfg(not(feature = "service-side"))]
+pub(crate) use open::{node, open_frames, open_results, open_stats};
 
-/// Removes what dead nodes (processes killed without clean-up) left behind: their ports are
-/// disconnected and their shared memory freed. Returns (cleaned, failed) node counts.
-pub fn cleanup_dead_nodes(node: &Node<Ipc>) -> (u64, u64) {
-    let state = node.try_cleanup_dead_nodes();
-    (state.cleanups, state.failed_cleanups)
-}
+/// Nodes and services; public with the `service-side` feature (tools and the service open
+/// ports of their own), crate-private otherwise.
+mod open {
+    use super::*;
 
-/// Process ids of nodes whose process died without cleaning up (all kinehand and other
-/// iceoryx2 nodes under the default config). For logging what a clean-up removed.
-pub fn dead_node_pids() -> Result<Vec<i32>> {
-    let mut pids = Vec::new();
-    Node::<Ipc>::list(Config::global_config(), |state| {
-        if let NodeState::Dead(view) = state {
-            if let Some(details) = view.details() {
-                pids.push(details.process_id().value());
-            }
+    /// Creates an iceoryx2 node named `name` (a label for `iox2 node list`; need not be unique).
+    ///
+    /// Signal handling is disabled: a library must not take SIGINT/SIGTERM away from the
+    /// application. Creating a node also removes the resources of dead nodes (iceoryx2's
+    /// `cleanup_dead_nodes_on_creation`), which is how a killed client or service is cleaned up
+    /// without manual steps; [`cleanup_dead_nodes`] does it again on demand.
+    pub fn node(name: &str) -> Result<Node<Ipc>, CreateError> {
+        let mut builder = NodeBuilder::new().signal_handling_mode(SignalHandlingMode::Disabled);
+        // A name iceoryx2 refuses (too long, odd bytes) only costs the label.
+        if let Ok(node_name) = NodeName::new(name) {
+            builder = builder.name(&node_name);
         }
-        CallbackProgression::Continue
-    })
-    .map_err(transport("list nodes"))?;
-    Ok(pids)
-}
+        Ok(builder
+            .create::<Ipc>()
+            .map_err(transport("create iceoryx2 node"))?)
+    }
 
-fn service_name(name: &str) -> Result<ServiceName> {
-    ServiceName::new(name).map_err(|_| Error::ServiceName(name.to_owned()))
-}
+    /// Removes what dead nodes (processes killed without clean-up) left behind: their ports are
+    /// disconnected and their shared memory freed. Returns (cleaned, failed) node counts.
+    #[cfg(feature = "service-side")]
+    pub fn cleanup_dead_nodes(node: &Node<Ipc>) -> (u64, u64) {
+        let state = node.try_cleanup_dead_nodes();
+        (state.cleanups, state.failed_cleanups)
+    }
 
-/// The settings every kinehand pub-sub service shares (safe overflow, no history) and its own
-/// port and queue sizes.
-fn with_qos<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend>(
-    builder: PubSubBuilder<P, H, Ipc>,
-    q: qos::PubSub,
-) -> PubSubBuilder<P, H, Ipc> {
-    builder
-        .enable_safe_overflow(true)
-        .history_size(0)
-        .max_publishers(q.max_publishers)
-        .max_subscribers(q.max_subscribers)
-        .subscriber_max_buffer_size(q.subscriber_buffer)
-        .subscriber_max_borrowed_samples(q.subscriber_borrowed)
-}
+    /// Process ids of nodes whose process died without cleaning up (all kinehand and other
+    /// iceoryx2 nodes under the default config). For logging what a clean-up removed.
+    #[cfg(feature = "service-side")]
+    pub fn dead_node_pids() -> Result<Vec<i32>, TransportError> {
+        let mut pids = Vec::new();
+        Node::<Ipc>::list(Config::global_config(), |state| {
+            if let NodeState::Dead(view) = state {
+                if let Some(details) = view.details() {
+                    pids.push(details.process_id().value());
+                }
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(transport("list nodes"))?;
+        Ok(pids)
+    }
 
-fn open_event(node: &Node<Ipc>, name: &ServiceName) -> Result<EventService> {
-    node.service_builder(name)
-        .event()
-        .max_notifiers(qos::EVENT_MAX_NOTIFIERS)
-        .max_listeners(qos::EVENT_MAX_LISTENERS)
-        .open_or_create()
-        .map_err(transport("open event service"))
-}
+    fn service_name(name: &str) -> Result<ServiceName, CreateError> {
+        ServiceName::new(name).map_err(|_| CreateError::ServiceName(name.to_owned()))
+    }
 
-/// Opens (or creates) the frames service of `stream` and its event service.
-pub fn open_frames(
-    node: &Node<Ipc>,
-    prefix: &str,
-    stream: u32,
-) -> Result<(FramesService, EventService)> {
-    let name = service_name(&frames_service(prefix, stream))?;
-    let pubsub = node
-        .service_builder(&name)
-        .publish_subscribe::<[u16]>()
-        .user_header::<FrameHeader>();
-    let pubsub = with_qos(pubsub, qos::FRAMES)
-        .open_or_create()
-        .map_err(transport("open frames service"))?;
-    Ok((pubsub, open_event(node, &name)?))
-}
+    /// The settings every kinehand pub-sub service shares (safe overflow, no history) and its own
+    /// port and queue sizes.
+    fn with_qos<P: Debug + IceoryxSend + ?Sized, H: Debug + ZeroCopySend>(
+        builder: PubSubBuilder<P, H, Ipc>,
+        q: qos::PubSub,
+    ) -> PubSubBuilder<P, H, Ipc> {
+        builder
+            .enable_safe_overflow(true)
+            .history_size(0)
+            .max_publishers(q.max_publishers)
+            .max_subscribers(q.max_subscribers)
+            .subscriber_max_buffer_size(q.subscriber_buffer)
+            .subscriber_max_borrowed_samples(q.subscriber_borrowed)
+    }
 
-/// Opens (or creates) the results service of `stream` and its event service.
-pub fn open_results(
-    node: &Node<Ipc>,
-    prefix: &str,
-    stream: u32,
-) -> Result<(ResultsService, EventService)> {
-    let name = service_name(&results_service(prefix, stream))?;
-    let pubsub = node
-        .service_builder(&name)
-        .publish_subscribe::<PoseResult>();
-    let pubsub = with_qos(pubsub, qos::RESULTS)
-        .open_or_create()
-        .map_err(transport("open results service"))?;
-    Ok((pubsub, open_event(node, &name)?))
-}
+    fn open_event(node: &Node<Ipc>, name: &ServiceName) -> Result<EventService, CreateError> {
+        Ok(node
+            .service_builder(name)
+            .event()
+            .max_notifiers(qos::EVENT_MAX_NOTIFIERS)
+            .max_listeners(qos::EVENT_MAX_LISTENERS)
+            .open_or_create()
+            .map_err(transport("open event service"))?)
+    }
 
-/// Opens (or creates) the stats service and its event service.
-pub fn open_stats(node: &Node<Ipc>, prefix: &str) -> Result<(StatsService, EventService)> {
-    let name = service_name(&stats_service(prefix))?;
-    let pubsub = node.service_builder(&name).publish_subscribe::<Stats>();
-    let pubsub = with_qos(pubsub, qos::STATS)
-        .open_or_create()
-        .map_err(transport("open stats service"))?;
-    Ok((pubsub, open_event(node, &name)?))
+    /// Opens (or creates) the frames service of `stream` and its event service.
+    pub fn open_frames(
+        node: &Node<Ipc>,
+        prefix: &str,
+        stream: u32,
+    ) -> Result<(FramesService, EventService), CreateError> {
+        let name = service_name(&frames_service(prefix, stream))?;
+        let pubsub = node
+            .service_builder(&name)
+            .publish_subscribe::<[u16]>()
+            .user_header::<FrameHeader>();
+        let pubsub = with_qos(pubsub, qos::FRAMES)
+            .open_or_create()
+            .map_err(transport("open frames service"))?;
+        Ok((pubsub, open_event(node, &name)?))
+    }
+
+    /// Opens (or creates) the results service of `stream` and its event service.
+    pub fn open_results(
+        node: &Node<Ipc>,
+        prefix: &str,
+        stream: u32,
+    ) -> Result<(ResultsService, EventService), CreateError> {
+        let name = service_name(&results_service(prefix, stream))?;
+        let pubsub = node
+            .service_builder(&name)
+            .publish_subscribe::<PoseResult>();
+        let pubsub = with_qos(pubsub, qos::RESULTS)
+            .open_or_create()
+            .map_err(transport("open results service"))?;
+        Ok((pubsub, open_event(node, &name)?))
+    }
+
+    /// Opens (or creates) the stats service and its event service.
+    pub fn open_stats(
+        node: &Node<Ipc>,
+        prefix: &str,
+    ) -> Result<(StatsService, EventService), CreateError> {
+        let name = service_name(&stats_service(prefix))?;
+        let pubsub = node.service_builder(&name).publish_subscribe::<Stats>();
+        let pubsub = with_qos(pubsub, qos::STATS)
+            .open_or_create()
+            .map_err(transport("open stats service"))?;
+        Ok((pubsub, open_event(node, &name)?))
+    }
 }
 
 /// Blocks on `listener` up to `timeout`, consuming the notifications. `Ok(false)` when a
 /// signal interrupted the wait: the caller returns "nothing yet" so an application with its
 /// own SIGINT handler gets control back promptly instead of after the whole timeout.
-pub(crate) fn wait(listener: &Listener<Ipc>, timeout: Duration, op: &'static str) -> Result<bool> {
+pub(crate) fn wait(
+    listener: &Listener<Ipc>,
+    timeout: Duration,
+    op: &'static str,
+) -> Result<bool, TransportError> {
     match listener.timed_wait(|_| {}, timeout) {
         Ok(_) => Ok(true),
         Err(ListenerWaitError::InterruptSignal) => Ok(false),
@@ -268,7 +292,10 @@ pub(crate) struct Receiver<T: Copy + std::fmt::Debug + ZeroCopySend + 'static> {
 }
 
 impl<T: Copy + std::fmt::Debug + ZeroCopySend + 'static> Receiver<T> {
-    pub(crate) fn new(pubsub: &PubSubFactory<Ipc, T, ()>, event: &EventService) -> Result<Self> {
+    pub(crate) fn new(
+        pubsub: &PubSubFactory<Ipc, T, ()>,
+        event: &EventService,
+    ) -> Result<Self, CreateError> {
         let subscriber = pubsub
             .subscriber_builder()
             .create()
@@ -283,34 +310,34 @@ impl<T: Copy + std::fmt::Debug + ZeroCopySend + 'static> Receiver<T> {
         })
     }
 
-    pub(crate) fn try_next(&self) -> Result<Option<T>> {
+    pub(crate) fn try_next(&self) -> Result<Option<T>, TransportError> {
         let sample = self.subscriber.receive().map_err(transport("receive"))?;
         // Copy out and release the sample at once: the publisher gets its slot back and the
         // caller holds no shared memory.
         Ok(sample.map(|s| *s.payload()))
     }
 
-    pub(crate) fn next(&self, timeout: Duration) -> Result<Option<T>> {
+    pub(crate) fn next(&self, timeout: Duration) -> Result<Next<T>, TransportError> {
         let deadline = Instant::now() + timeout;
         loop {
             // Check before waiting: notifications that arrived while nobody waited are
             // counted by the listener, but the samples may already be queued.
             if let Some(v) = self.try_next()? {
-                return Ok(Some(v));
+                return Ok(Next::Result(v));
             }
             let now = Instant::now();
             if now >= deadline {
-                return Ok(None);
+                return Ok(Next::Timeout);
             }
             // Wakes on any notification, then drains them; a wake without a sample (e.g. a
             // notification for one already taken) just loops.
             if !wait(&self.listener, deadline - now, "wait for samples")? {
-                return Ok(None);
+                return Ok(Next::Interrupted);
             }
         }
     }
 
-    pub(crate) fn latest(&self) -> Result<Option<T>> {
+    pub(crate) fn latest(&self) -> Result<Option<T>, TransportError> {
         let mut last = None;
         while let Some(v) = self.try_next()? {
             last = Some(v);
@@ -321,7 +348,7 @@ impl<T: Copy + std::fmt::Debug + ZeroCopySend + 'static> Receiver<T> {
 
     /// Clears pending notifications, so a following `next` does not wake for samples
     /// already drained.
-    pub(crate) fn drain_notifications(&self) -> Result<()> {
+    pub(crate) fn drain_notifications(&self) -> Result<(), TransportError> {
         self.listener
             .try_wait(|_| {})
             .map_err(transport("drain notifications"))?;
@@ -333,6 +360,7 @@ impl<T: Copy + std::fmt::Debug + ZeroCopySend + 'static> Receiver<T> {
     }
 }
 
+#[cfg(feature = "service-side")]
 /// Receives the frames of one stream, zero-copy: the service side (and the `kinehand-echo`
 /// stand-in). Attach [`FrameReceiver::listener`] to a WaitSet to serve several streams from
 /// one thread.
@@ -343,9 +371,10 @@ pub struct FrameReceiver {
     _services: (FramesService, EventService),
 }
 
+#[cfg(feature = "service-side")]
 impl FrameReceiver {
     /// Subscribes to the frames of `stream`.
-    pub fn new(node: &Node<Ipc>, prefix: &str, stream: u32) -> Result<Self> {
+    pub fn new(node: &Node<Ipc>, prefix: &str, stream: u32) -> Result<Self, CreateError> {
         let (frames, event) = open_frames(node, prefix, stream)?;
         let subscriber = frames
             .subscriber_builder()
@@ -363,14 +392,14 @@ impl FrameReceiver {
     }
 
     /// The next queued frame, if any, held in shared memory until the sample is dropped.
-    pub fn try_receive(&self) -> Result<Option<FrameSample>> {
+    pub fn try_receive(&self) -> Result<Option<FrameSample>, TransportError> {
         self.subscriber
             .receive()
             .map_err(transport("receive frame"))
     }
 
     /// Blocks on the frames event until a frame arrives or `timeout` passes.
-    pub fn receive(&self, timeout: Duration) -> Result<Option<FrameSample>> {
+    pub fn receive(&self, timeout: Duration) -> Result<Option<FrameSample>, TransportError> {
         let deadline = Instant::now() + timeout;
         loop {
             if let Some(s) = self.try_receive()? {
@@ -392,6 +421,7 @@ impl FrameReceiver {
     }
 }
 
+#[cfg(feature = "service-side")]
 /// Publishes results of one stream and wakes its consumers: the service side (and the
 /// `kinehand-echo` stand-in).
 #[derive(Debug)]
@@ -401,9 +431,10 @@ pub struct ResultSender {
     _services: (ResultsService, EventService),
 }
 
+#[cfg(feature = "service-side")]
 impl ResultSender {
     /// Creates the results publisher of `stream`.
-    pub fn new(node: &Node<Ipc>, prefix: &str, stream: u32) -> Result<Self> {
+    pub fn new(node: &Node<Ipc>, prefix: &str, stream: u32) -> Result<Self, CreateError> {
         let (results, event) = open_results(node, prefix, stream)?;
         let publisher = results
             .publisher_builder()
@@ -422,7 +453,7 @@ impl ResultSender {
 
     /// Publishes `result`, stamping `published_ns` now when it is 0, and notifies consumers.
     /// Returns how many subscribers got it.
-    pub fn send(&self, result: &PoseResult) -> Result<usize> {
+    pub fn send(&self, result: &PoseResult) -> Result<usize, TransportError> {
         let delivered = self.publish(result)?;
         self.notify()?;
         Ok(delivered)
@@ -431,7 +462,7 @@ impl ResultSender {
     /// Publishes `result` like [`ResultSender::send`] but without waking the consumers: a
     /// sender of several results at once publishes them all, then calls
     /// [`ResultSender::notify`] once (one wake-up instead of one per result).
-    pub fn publish(&self, result: &PoseResult) -> Result<usize> {
+    pub fn publish(&self, result: &PoseResult) -> Result<usize, TransportError> {
         let mut result = *result;
         if result.published_ns == 0 {
             result.published_ns = monotonic_ns();
@@ -447,7 +478,7 @@ impl ResultSender {
     }
 
     /// Wakes the consumers for what was published.
-    pub fn notify(&self) -> Result<()> {
+    pub fn notify(&self) -> Result<(), TransportError> {
         self.notifier
             .notify()
             .map_err(transport("notify results"))?;
@@ -455,6 +486,7 @@ impl ResultSender {
     }
 }
 
+#[cfg(feature = "service-side")]
 /// Publishes the service's stats once a second (the service side).
 #[derive(Debug)]
 pub struct StatsSender {
@@ -463,9 +495,10 @@ pub struct StatsSender {
     _services: (StatsService, EventService),
 }
 
+#[cfg(feature = "service-side")]
 impl StatsSender {
     /// Creates the stats publisher.
-    pub fn new(node: &Node<Ipc>, prefix: &str) -> Result<Self> {
+    pub fn new(node: &Node<Ipc>, prefix: &str) -> Result<Self, CreateError> {
         let (stats, event) = open_stats(node, prefix)?;
         let publisher = stats
             .publisher_builder()
@@ -483,7 +516,7 @@ impl StatsSender {
     }
 
     /// Publishes `stats` and notifies the watchers.
-    pub fn send(&self, stats: &Stats) -> Result<()> {
+    pub fn send(&self, stats: &Stats) -> Result<(), TransportError> {
         let sample = self
             .publisher
             .loan_uninit()
@@ -494,5 +527,20 @@ impl StatsSender {
             .map_err(transport("send stats"))?;
         self.notifier.notify().map_err(transport("notify stats"))?;
         Ok(())
+    }
+}
+
+/// Polls `ready` (a look at a service's port counts in shared memory, cheap) every
+/// millisecond until it holds or `timeout` passes; whether it held.
+pub(crate) fn wait_until(timeout: Duration, mut ready: impl FnMut() -> bool) -> bool {
+    let deadline = Instant::now() + timeout;
+    loop {
+        if ready() {
+            return true;
+        }
+        if Instant::now() >= deadline {
+            return false;
+        }
+        std::thread::sleep(Duration::from_millis(1));
     }
 }

@@ -9,9 +9,11 @@ use kinehand_client::transport::{self, FrameReceiver, ResultSender, StatsSender}
 const WAIT: Duration = Duration::from_secs(10);
 
 fn producer(prefix: &str, max_w: u32, max_h: u32) -> Producer {
-    let mut p = Producer::new(prefix, 0, max_w, max_h).expect("producer");
-    p.set_intrinsics(588.03, 587.07, 320.0, 240.0);
-    p
+    Producer::builder(prefix)
+        .max_size(max_w, max_h)
+        .intrinsics(Intrinsics::NYU)
+        .create()
+        .expect("producer")
 }
 
 #[test]
@@ -36,8 +38,8 @@ fn loans_are_prefilled_and_sequences_continue() {
     // A hand-set sequence re-bases the counter; a hand-set capture time is kept.
     let mut loan = p.loan(64, 48).expect("loan");
     assert_eq!(loan.header().sequence, 1);
-    loan.header_mut().sequence = 100;
-    loan.header_mut().capture_ns = 7;
+    loan.raw_header_mut().sequence = 100;
+    loan.set_capture_ns(7);
     assert_eq!(p.send(loan).expect("send"), 100);
     assert_eq!(p.next_sequence(), 101);
 
@@ -53,6 +55,89 @@ fn loans_are_prefilled_and_sequences_continue() {
         ),
         (100, 7)
     );
+}
+
+#[test]
+fn the_builder_and_the_typed_setters_write_exactly_what_they_say() {
+    let prefix = unique_prefix("setters");
+    let node = transport::node("test").expect("node");
+    let frames = FrameReceiver::new(&node, &prefix, 3).expect("frames");
+    let mut p = Producer::builder(&prefix)
+        .stream(3)
+        .max_size(32, 24)
+        .intrinsics(Intrinsics::new(100.0, 101.0, 15.5, 11.5))
+        .depth_unit_mm(0.25)
+        .linger(Duration::from_millis(7))
+        .create()
+        .expect("producer");
+    assert_eq!((p.stream(), p.linger()), (3, Duration::from_millis(7)));
+    let mut truth = [[0.0f32; 3]; NUM_JOINTS];
+    truth[20] = [1.0, -2.0, 650.0];
+
+    let mut loan = p.loan(32, 24).expect("loan");
+    loan.set_hint(HandHint::com_uvd(16.0, 12.0, 650.0))
+        .set_ground_truth(&truth)
+        .set_tag(77)
+        .set_capture_ns(12_345);
+    p.send(loan).expect("send");
+    // Per-frame intrinsics and depth unit override the producer's for that frame only.
+    let mut loan = p.loan(32, 24).expect("loan");
+    loan.set_intrinsics(Intrinsics::new(200.0, 201.0, 16.0, 12.0))
+        .set_depth_unit_mm(1.0);
+    p.send(loan).expect("send");
+
+    let got = frames.receive(WAIT).expect("receive").expect("frame 0");
+    let h = *got.user_header();
+    assert_eq!((h.stream, h.width, h.height), (3, 32, 24));
+    assert_eq!((h.fx, h.fy, h.cx, h.cy), (100.0, 101.0, 15.5, 11.5));
+    assert_eq!(h.depth_unit_mm, 0.25);
+    assert_eq!(h.hint, HandHint::com_uvd(16.0, 12.0, 650.0));
+    assert_eq!(h.ground_truth(), Some(&truth));
+    assert_eq!((h.user_tag, h.capture_ns), (77, 12_345));
+    let got = frames.receive(WAIT).expect("receive").expect("frame 1");
+    let h = *got.user_header();
+    assert_eq!((h.fx, h.fy, h.cx, h.cy), (200.0, 201.0, 16.0, 12.0));
+    assert_eq!(h.depth_unit_mm, 1.0);
+    assert_eq!(
+        (h.hint, h.ground_truth(), h.user_tag),
+        (HandHint::none(), None, 0)
+    );
+}
+
+#[test]
+fn wait_for_service_waits_for_the_service_side_ports() {
+    let prefix = unique_prefix("wait-service");
+    let p = producer(&prefix, 32, 24);
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    let short = Duration::from_millis(30);
+    assert!(!p.wait_for_service(short), "nothing serves the stream");
+    assert!(
+        !consumer.wait_for_service(short),
+        "nothing publishes results"
+    );
+
+    let node = transport::node("test").expect("node");
+    let frames = FrameReceiver::new(&node, &prefix, 0).expect("frames");
+    assert!(
+        !p.wait_for_service(short),
+        "a frames reader alone (a recorder) never answers"
+    );
+    let (tx, rx) = std::sync::mpsc::channel();
+    let handle = std::thread::spawn(move || {
+        std::thread::sleep(Duration::from_millis(50));
+        let node = transport::node("late-service").expect("node");
+        let sender = ResultSender::new(&node, &prefix, 0).expect("sender");
+        rx.recv().expect("the test's go-ahead to leave");
+        drop((sender, node));
+    });
+    assert!(consumer.wait_for_service(WAIT), "a publisher appeared");
+    assert!(
+        p.wait_for_service(WAIT),
+        "frames taken and results published"
+    );
+    tx.send(()).expect("send");
+    handle.join().expect("thread");
+    drop(frames);
 }
 
 #[test]
@@ -77,25 +162,33 @@ fn impossible_sizes_are_refused_at_loan() {
     let mut p = producer(&prefix, 64, 48);
     for (w, h) in [(0, 48), (64, 0), (MAX_WIDTH + 1, 1), (1, MAX_HEIGHT + 1)] {
         assert!(
-            matches!(p.loan(w, h), Err(Error::FrameSize { .. })),
+            matches!(
+                p.loan(w, h),
+                Err(SendError::FrameSize(FrameSizeError { width, height, .. }))
+                    if (width, height) == (w, h)
+            ),
             "{w}x{h}"
         );
     }
     assert!(matches!(
         p.loan_copy(4, 4, &[1; 15]),
-        Err(Error::PixelCount { got: 15, .. })
+        Err(SendError::PixelCount { got: 15, .. })
     ));
     assert!(matches!(
-        Producer::new(&prefix, 1, 0, 480),
-        Err(Error::FrameSize { .. })
+        Producer::builder(&prefix)
+            .stream(1)
+            .max_size(0, 480)
+            .create(),
+        Err(CreateError::FrameSize(_))
     ));
     assert!(matches!(
         Consumer::new(&"x".repeat(300), 0),
-        Err(Error::ServiceName(_))
+        Err(CreateError::ServiceName(_))
     ));
 }
 
 use kinehand_client::proto::{MAX_HEIGHT, MAX_WIDTH};
+use kinehand_client::{CreateError, FrameSizeError, ReceiveError, SendError};
 
 /// The service's view: a header that lies is caught by validation on the receiving side.
 #[test]
@@ -115,7 +208,7 @@ fn malformed_frames_are_caught_on_the_receiving_side() {
     ];
     for (break_it, _) in &cases {
         let mut loan = p.loan(64, 48).expect("loan");
-        break_it(loan.header_mut());
+        break_it(loan.raw_header_mut());
         p.send(loan).expect("a lying header is still sent");
     }
     for (_, reason) in cases {
@@ -138,7 +231,7 @@ fn consumer_next_try_next_and_latest() {
     assert_eq!(consumer.try_next().expect("try"), None);
     assert_eq!(
         consumer.next(Duration::from_millis(30)).expect("next"),
-        None,
+        Next::Timeout,
         "times out empty"
     );
 
@@ -147,7 +240,7 @@ fn consumer_next_try_next_and_latest() {
         r.sequence = seq;
         assert_eq!(sender.send(&r).expect("send"), 1, "one subscriber");
     }
-    let first = consumer.next(WAIT).expect("next").expect("result");
+    let first = consumer.next(WAIT).expect("next").result().expect("result");
     assert_eq!(first.sequence, 0);
     assert!(first.published_ns > 0, "stamped by the sender");
     assert_eq!(
@@ -173,6 +266,7 @@ fn consumer_next_try_next_and_latest() {
     let woke = consumer
         .next(WAIT)
         .expect("next")
+        .result()
         .expect("woken by the event");
     assert_eq!(woke.sequence, 9);
     let _sender = handle.join().expect("thread");
@@ -200,7 +294,7 @@ fn a_result_of_another_wire_version_is_refused_clearly_and_the_next_one_still_co
     assert!(
         matches!(
             err,
-            Error::WireVersion {
+            ReceiveError::WireVersion {
                 found: 3,
                 expected: kinehand_client::proto::WIRE_VERSION
             }
@@ -214,7 +308,7 @@ fn a_result_of_another_wire_version_is_refused_clearly_and_the_next_one_still_co
             kinehand_client::proto::WIRE_VERSION
         )
     );
-    let next = consumer.next(WAIT).expect("next").expect("result");
+    let next = consumer.next(WAIT).expect("next").result().expect("result");
     assert_eq!(next.sequence, 2);
     assert_eq!(
         consumer.missed(),
@@ -254,6 +348,7 @@ fn pose_at_follows_the_results_taken() {
     while consumer
         .next(Duration::from_millis(100))
         .expect("next")
+        .result()
         .is_some()
     {}
     assert_eq!(consumer.pose_at(105 * ms).map(|j| j[0][0]), Some(15.0));
@@ -274,7 +369,7 @@ fn stats_reach_a_watcher() {
     stats.count_out(Status::OK);
     sender.send(&stats).expect("send");
 
-    let got = watcher.next(WAIT).expect("next").expect("stats");
+    let got = watcher.next(WAIT).expect("next").result().expect("stats");
     assert_eq!(got.frames_in, 42);
     assert_eq!(got.out(Status::OK), 1);
 }

@@ -14,6 +14,30 @@ use nalgebra::{Matrix3, Vector3};
 /// 21 joint positions, mm, in HANDS 2017 order.
 pub type Joints = [Vector3<f64>; N_JOINTS];
 
+/// The kinematic frames of the bones from [`HandModel::fkine_frames`], camera (or whatever Λ's
+/// base lives in) coordinates, per digit (T, I, M, R, P) and bone (proximal to distal).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct BoneFrames {
+    /// The unit direction of each bone, from its proximal joint to its distal one.
+    pub direction: [[Vector3<f64>; 3]; 5],
+    /// The unit axis the bone flexes about: a positive flexion angle turns the bone's
+    /// direction toward `axis × direction` (the palm side).
+    pub flexion_axis: [[Vector3<f64>; 3]; 5],
+    /// The hand base's rotation R(b_r): its columns are the hand-base axes (DESIGN.md §2:
+    /// +x toward the fingers, +y toward the thumb of a right hand, +z out of the back).
+    pub base_rotation: Matrix3<f64>,
+}
+
+impl Default for BoneFrames {
+    fn default() -> Self {
+        BoneFrames {
+            direction: [[Vector3::zeros(); 3]; 5],
+            flexion_axis: [[Vector3::zeros(); 3]; 5],
+            base_rotation: Matrix3::identity(),
+        }
+    }
+}
+
 /// ∂joint_j / ∂Λ_k, indexed `[j][k]`.
 #[derive(Clone)]
 pub struct Jacobian(pub [[Vector3<f64>; N_PARAMS]; N_JOINTS]);
@@ -85,13 +109,19 @@ impl HandModel {
     /// Λ → 21 joints (mm).
     pub fn fkine(&self, p: &HandParams) -> Joints {
         let mut out = [Vector3::zeros(); N_JOINTS];
-        self.forward(&p.0, &mut out, None);
+        self.forward(&p.0, &mut out, None, None);
         out
     }
 
     /// Λ → 21 joints into a caller's buffer.
     pub fn fkine_into(&self, p: &[f64; N_PARAMS], out: &mut Joints) {
-        self.forward(p, out, None);
+        self.forward(p, out, None, None);
+    }
+
+    /// Λ → 21 joints and the frames of the bones (their directions and flexion axes from the
+    /// same chain products), for joint orientations.
+    pub fn fkine_frames(&self, p: &HandParams, out: &mut Joints, frames: &mut BoneFrames) {
+        self.forward(&p.0, out, None, Some(frames));
     }
 
     /// Λ → 21 joints and ∂joints/∂Λ.
@@ -99,7 +129,7 @@ impl HandModel {
         for row in jac.0.iter_mut() {
             row.fill(Vector3::zeros());
         }
-        self.forward(&p.0, out, Some(jac));
+        self.forward(&p.0, out, Some(jac), None);
     }
 
     /// A batch of hands: `params` holds B × 61 values, `joints` receives B × 63 (x, y, z per
@@ -111,7 +141,7 @@ impl HandModel {
             let p: &[f64; N_PARAMS] = params[b * N_PARAMS..(b + 1) * N_PARAMS]
                 .try_into()
                 .expect("slice length checked");
-            self.forward(p, &mut out, None);
+            self.forward(p, &mut out, None, None);
             for (j, v) in out.iter().enumerate() {
                 joints[b * 63 + 3 * j..b * 63 + 3 * j + 3].copy_from_slice(v.as_slice());
             }
@@ -128,7 +158,7 @@ impl HandModel {
             for (dst, src) in p.iter_mut().zip(&params[b * N_PARAMS..(b + 1) * N_PARAMS]) {
                 *dst = f64::from(*src);
             }
-            self.forward(&p, &mut out, None);
+            self.forward(&p, &mut out, None, None);
             for (j, v) in out.iter().enumerate() {
                 for c in 0..3 {
                     joints[b * 63 + 3 * j + c] = v[c] as f32;
@@ -138,10 +168,19 @@ impl HandModel {
         Ok(())
     }
 
-    fn forward(&self, p: &[f64; N_PARAMS], out: &mut Joints, mut jac: Option<&mut Jacobian>) {
+    fn forward(
+        &self,
+        p: &[f64; N_PARAMS],
+        out: &mut Joints,
+        mut jac: Option<&mut Jacobian>,
+        mut frames: Option<&mut BoneFrames>,
+    ) {
         let t = Vector3::new(p[0], p[1], p[2]);
         let phi = Vector3::new(p[3], p[4], p[5]);
         let rb = rotation_from_axis_angle(&phi);
+        if let Some(f) = frames.as_deref_mut() {
+            f.base_rotation = rb;
+        }
 
         let wrist_slot = params::vector_index(params::WRIST_VECTOR_SLOT);
         let vw = Vector3::new(p[wrist_slot], p[wrist_slot + 1], p[wrist_slot + 2]);
@@ -193,6 +232,12 @@ impl HandModel {
                 let a1 = y * c - x * s;
                 if let Some(b) = row.bone {
                     pos += a0 * p[params::bone_index(finger, b)];
+                    // The row rotates about z (its axis before the update below) and its
+                    // bone runs along a0.
+                    if let Some(f) = frames.as_deref_mut() {
+                        f.direction[finger.index()][b] = a0;
+                        f.flexion_axis[finger.index()][b] = z;
+                    }
                 }
                 if row.d_mm != 0.0 {
                     pos += z * row.d_mm;

@@ -481,6 +481,21 @@ impl<'a> Fitter<'a> {
         Ok(best)
     }
 
+    /// Refine the pose of `p` toward `targets` with its shape held, starting from `p` itself
+    /// (no rigid start): at most `max_iterations` Levenberg–Marquardt steps. Returns the final
+    /// cost (mm², with the angle prior). For a tracker that holds a user's shape and corrects
+    /// each frame's estimate with it.
+    pub fn refine_pose(
+        &self,
+        p: &mut HandParams,
+        targets: &[Vector3<f64>],
+        ws: &mut Workspace,
+    ) -> Result<f64> {
+        self.check_targets(targets)?;
+        let shape = p.shape();
+        Ok(self.solve(&self.pose_set, p, targets, &shape, 0.0, ws))
+    }
+
     /// Fit pose and shape of one frame (shape regularised toward `prior`).
     pub fn fit_frame_with_shape(
         &self,

@@ -33,12 +33,16 @@ pub mod joint_map;
 pub mod joints;
 /// Joint limits, L_constr, violation statistics.
 pub mod limits;
+/// OpenXR-style joints: 26 poses with orientations and radii.
+pub mod openxr;
 /// The parameter vector Λ.
 pub mod params;
 /// Random hands for tests, benchmarks and the demo.
 pub mod sample;
 /// Shape from joints, hand scale, ground-truth transforms.
 pub mod shape;
+/// The thickness of bones and palm around the skeleton.
+pub mod surface;
 
 /// The common imports.
 pub mod prelude {

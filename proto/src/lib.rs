@@ -68,8 +68,9 @@ pub use time::monotonic_ns;
 /// meaning of a wire type (the layout tests fail on layout changes). Version 2 added
 /// [`PoseResult::has_gt_error`] / [`PoseResult::gt_error_mm`]; version 3 added the loss
 /// counters ([`PoseResult::answer_index`], [`PoseResult::frames_lost`], [`Stats::per_stream`],
-/// [`Stats::publish_errors`]); version 4 added [`PoseResult::confidence`].
-pub const WIRE_VERSION: u32 = 4;
+/// [`Stats::publish_errors`]); version 4 added [`PoseResult::confidence`]; version 5
+/// [`PoseResult::has_params`] (where 4 had a reserved zero).
+pub const WIRE_VERSION: u32 = 5;
 
 /// Number of hand joints (HANDS 2017 order, [`JOINT_NAMES`]).
 pub const NUM_JOINTS: usize = 21;

@@ -87,8 +87,9 @@ pub struct PoseResult {
     /// hand's silhouette just behind its surface; docs/DESIGN.md §5); 0 without a pose. It
     /// ranks frames (a higher value has the smaller error on average), it is not a probability.
     pub confidence: f32,
-    /// Zero; keeps `reason_text` 8-aligned.
-    pub reserved: u32,
+    /// 1 when `params` holds the hand parameters Λ of the pose (a hand-model network), 0
+    /// when not (no pose, or a network that regresses joints directly; DESIGN.md §5).
+    pub has_params: u32,
     /// Human-readable reason, UTF-8, NUL-padded ([`PoseResult::reason_text`]).
     pub reason_text: [u8; REASON_TEXT_LEN],
 }
@@ -119,7 +120,7 @@ impl Default for PoseResult {
             has_gt_error: 0,
             gt_error_mm: 0.0,
             confidence: 0.0,
-            reserved: 0,
+            has_params: 0,
             reason_text: [0; REASON_TEXT_LEN],
         }
     }
@@ -153,6 +154,7 @@ impl PoseResult {
         self.reason = reason;
         if status != Status::OK {
             self.has_pose = 0;
+            self.has_params = 0;
             self.has_gt_error = 0;
         }
         self.set_reason_text(text);
@@ -187,6 +189,12 @@ impl PoseResult {
     /// The joints when the result holds a pose.
     pub fn pose(&self) -> Option<&WireJoints> {
         (self.has_pose == 1 && self.status == Status::OK).then_some(&self.joints)
+    }
+
+    /// The hand parameters Λ (camera frame, DESIGN.md §2 order) when the result holds a pose
+    /// and the network regressed them.
+    pub fn params(&self) -> Option<&[f32; NUM_PARAMS]> {
+        (self.pose().is_some() && self.has_params == 1).then_some(&self.params)
     }
 
     /// Sets [`PoseResult::gt_error_mm`] to the mean distance of [`PoseResult::joints`] to

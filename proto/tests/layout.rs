@@ -27,7 +27,7 @@ macro_rules! pin {
 
 #[test]
 fn wire_version_is_pinned() {
-    assert_eq!(WIRE_VERSION, 4);
+    assert_eq!(WIRE_VERSION, 5);
     assert_eq!(NUM_JOINTS, 21);
     assert_eq!(NUM_PARAMS, 61);
     assert_eq!(REASON_TEXT_LEN, 64);
@@ -121,7 +121,7 @@ fn pose_result_layout() {
         has_gt_error: u32 => 648,
         gt_error_mm: f32 => 652,
         confidence: f32 => 656,
-        reserved: u32 => 660,
+        has_params: u32 => 660,
         reason_text: [u8; 64] => 664,
     ]);
 }

@@ -133,7 +133,7 @@ pub fn result_layout() -> String {
         (offset_of!(PoseResult, has_gt_error), "u32", "has_gt_error"),
         (offset_of!(PoseResult, gt_error_mm), "f32", "gt_error_mm"),
         (offset_of!(PoseResult, confidence), "f32", "confidence"),
-        (offset_of!(PoseResult, reserved), "u32", "reserved"),
+        (offset_of!(PoseResult, has_params), "u32", "has_params"),
         (
             offset_of!(PoseResult, reason_text),
             text.as_str(),

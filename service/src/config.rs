@@ -11,6 +11,10 @@
 //! latency-budget-ms = 20
 //! newest-first = []       # streams whose older queued frames give way to their newest
 //! smooth = []             # streams whose joints are One Euro filtered (docs/SMOOTHING.md)
+//! lock-shape-after = 90   # confident frames of a hand before its shape is locked (0: off;
+//! lock-shape-confidence = 0.5 #                        docs/DESIGN.md §5, "Shape lock-in")
+//! lock-shape-refine = "ik" # or "fkine": how a frame is re-posed with the locked shape
+//! # shapes = [{ stream = 0, file = "alice.json" }]  # a known user's shape, locked at once
 //! worker-nice = 0         # nice value of the worker threads (above 0: receiver and
 //!                         # publisher wake up ahead of a busy worker)
 //! pin-workers = false     # pin worker i to CPU i (mod the CPUs this process may use)
@@ -102,6 +106,16 @@ pub struct Config {
     /// (`kinehand_client::smoothing`, default settings; docs/SMOOTHING.md), in frame order by
     /// capture time. Λ and the error against ground truth stay those of the raw estimate.
     pub smooth: Vec<u32>,
+    /// Confident frames of a hand whose regressed shapes are collected before the hand's
+    /// shape is locked to their median (0: no lock-in; at most
+    /// [`MAX_LOCK_FRAMES`](crate::shape_lock::MAX_LOCK_FRAMES)); docs/DESIGN.md §5.
+    pub lock_shape_after: usize,
+    /// A frame counts toward the lock-in when its confidence is at least this (0 to 1).
+    pub lock_shape_confidence: f32,
+    /// How a frame is re-posed with the locked shape.
+    pub lock_shape_refine: crate::shape_lock::LockRefine,
+    /// Stored shapes of known users, per stream: locked from the first frame.
+    pub shapes: Vec<StoredShape>,
     /// Nice value of the worker threads, 0 to 19. Above 0 the short receiver and publisher
     /// threads (and the application's own) get the CPU first when a busy worker shares it.
     pub worker_nice: i32,
@@ -145,6 +159,10 @@ impl Default for Config {
             latency_budget_ms: 20.0,
             newest_first: Vec::new(),
             smooth: Vec::new(),
+            lock_shape_after: 90,
+            lock_shape_confidence: 0.5,
+            lock_shape_refine: crate::shape_lock::LockRefine::Ik,
+            shapes: Vec::new(),
             worker_nice: 0,
             pin_workers: false,
             worker_spin_us: 0,
@@ -156,6 +174,69 @@ impl Default for Config {
             frame_memory_mib: 256,
             run_seconds: None,
         }
+    }
+}
+
+/// A known user's shape for a stream: a JSON file `{"shape": [30 numbers]}`, Λ[6..36] in
+/// DESIGN.md §2 order, mm (e.g. `params[6..36]` of a result after lock-in).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct StoredShape {
+    /// The stream.
+    pub stream: u32,
+    /// The shape file.
+    pub file: PathBuf,
+}
+
+impl std::str::FromStr for StoredShape {
+    type Err = String;
+
+    /// `STREAM=FILE`.
+    fn from_str(s: &str) -> Result<Self, String> {
+        let (stream, file) = s
+            .split_once('=')
+            .ok_or_else(|| format!("{s:?} is not STREAM=FILE"))?;
+        let stream = stream
+            .parse()
+            .map_err(|_| format!("{stream:?} is not a stream id"))?;
+        Ok(StoredShape {
+            stream,
+            file: PathBuf::from(file),
+        })
+    }
+}
+
+/// The stored shape file's content.
+#[derive(Debug, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct ShapeFile {
+    shape: Vec<f64>,
+}
+
+impl StoredShape {
+    /// Reads and checks the shape: 30 finite values inside the anatomical bounds
+    /// (docs/HAND_MODEL.md, "Anatomical shapes").
+    pub fn load(&self) -> Result<kinehand_hand::params::HandShape, ConfigError> {
+        let bad = |reason: String| ConfigError::Invalid {
+            key: "shapes",
+            value: self.file.display().to_string(),
+            reason,
+        };
+        let text = std::fs::read_to_string(&self.file).map_err(|e| bad(e.to_string()))?;
+        let f: ShapeFile = serde_json::from_str(&text).map_err(|e| bad(e.to_string()))?;
+        let mut shape = kinehand_hand::params::HandShape::default();
+        if f.shape.len() != shape.0.len() || !f.shape.iter().all(|v| v.is_finite()) {
+            return Err(bad(format!(
+                "\"shape\" must be {} finite numbers (Λ[6..36], mm), got {}",
+                shape.0.len(),
+                f.shape.len()
+            )));
+        }
+        shape.0.copy_from_slice(&f.shape);
+        if let Some(v) = kinehand_hand::anatomy::ShapeBounds::anatomical().check(&shape, 1e-6) {
+            return Err(bad(format!("not a possible hand: {v}")));
+        }
+        Ok(shape)
     }
 }
 
@@ -241,6 +322,18 @@ pub struct Tuning {
     /// error stay raw).
     #[arg(long, value_name = "IDS", value_delimiter = ',')]
     pub smooth: Option<Vec<u32>>,
+    /// Confident frames before a hand's shape is locked in (0: off).
+    #[arg(long, value_name = "N")]
+    pub lock_shape_after: Option<usize>,
+    /// Least confidence of a frame that counts toward the lock-in.
+    #[arg(long, value_name = "C")]
+    pub lock_shape_confidence: Option<f32>,
+    /// How frames are re-posed with the locked shape (fkine or ik).
+    #[arg(long, value_name = "HOW")]
+    pub lock_shape_refine: Option<crate::shape_lock::LockRefine>,
+    /// A known user's shape for a stream, STREAM=FILE (repeatable).
+    #[arg(long = "shape", value_name = "STREAM=FILE")]
+    pub shapes: Option<Vec<StoredShape>>,
     /// Nice value of the worker threads (0 to 19).
     #[arg(long, value_name = "N", allow_negative_numbers = true)]
     pub worker_nice: Option<i32>,
@@ -308,6 +401,30 @@ impl Tuning {
                     .join(",")
             }),
         );
+        push(
+            "--lock-shape-after",
+            self.lock_shape_after.map(|v| v.to_string()),
+        );
+        push(
+            "--lock-shape-confidence",
+            self.lock_shape_confidence.map(|v| v.to_string()),
+        );
+        push(
+            "--lock-shape-refine",
+            self.lock_shape_refine.map(|v| {
+                match v {
+                    crate::shape_lock::LockRefine::Fkine => "fkine",
+                    crate::shape_lock::LockRefine::Ik => "ik",
+                }
+                .to_owned()
+            }),
+        );
+        for s in self.shapes.iter().flatten() {
+            push(
+                "--shape",
+                Some(format!("{}={}", s.stream, s.file.display())),
+            );
+        }
         push("--worker-nice", self.worker_nice.map(|v| v.to_string()));
         push("--pin-workers", self.pin_workers.map(|v| v.to_string()));
         push(
@@ -401,6 +518,13 @@ impl Config {
         set(&mut self.latency_budget_ms, &o.tuning.latency_budget_ms);
         set(&mut self.newest_first, &o.tuning.newest_first);
         set(&mut self.smooth, &o.tuning.smooth);
+        set(&mut self.lock_shape_after, &o.tuning.lock_shape_after);
+        set(
+            &mut self.lock_shape_confidence,
+            &o.tuning.lock_shape_confidence,
+        );
+        set(&mut self.lock_shape_refine, &o.tuning.lock_shape_refine);
+        set(&mut self.shapes, &o.tuning.shapes);
         set(&mut self.worker_nice, &o.tuning.worker_nice);
         set(&mut self.pin_workers, &o.tuning.pin_workers);
         set(&mut self.worker_spin_us, &o.tuning.worker_spin_us);
@@ -498,6 +622,39 @@ impl Config {
                 format!("{:?}", self.smooth),
                 &format!("stream {id} is not served (streams = {s:?})"),
             );
+        }
+        if self.lock_shape_after > crate::shape_lock::MAX_LOCK_FRAMES {
+            return invalid(
+                "lock-shape-after",
+                self.lock_shape_after.to_string(),
+                &format!(
+                    "must be at most {} frames",
+                    crate::shape_lock::MAX_LOCK_FRAMES
+                ),
+            );
+        }
+        if !(0.0..=1.0).contains(&self.lock_shape_confidence) {
+            return invalid(
+                "lock-shape-confidence",
+                self.lock_shape_confidence.to_string(),
+                "must be between 0 and 1",
+            );
+        }
+        for (i, shape) in self.shapes.iter().enumerate() {
+            if !s.contains(&shape.stream) {
+                return invalid(
+                    "shapes",
+                    format!("{:?}", self.shapes),
+                    &format!("stream {} is not served (streams = {s:?})", shape.stream),
+                );
+            }
+            if self.shapes[..i].iter().any(|o| o.stream == shape.stream) {
+                return invalid(
+                    "shapes",
+                    format!("{:?}", self.shapes),
+                    &format!("stream {} has two shapes", shape.stream),
+                );
+            }
         }
         if self.worker_spin_us > MAX_BATCH_WINDOW_US {
             return invalid(
@@ -662,6 +819,14 @@ mod tests {
             ("model-dir = \"\"", "model-dir"),
             ("newest-first = [3]", "newest-first"),
             ("smooth = [3]", "smooth"),
+            ("lock-shape-after = 257", "lock-shape-after"),
+            ("lock-shape-confidence = 1.5", "lock-shape-confidence"),
+            ("lock-shape-confidence = nan", "lock-shape-confidence"),
+            ("shapes = [{ stream = 3, file = \"a.json\" }]", "shapes"),
+            (
+                "shapes = [{ stream = 0, file = \"a.json\" }, { stream = 0, file = \"b.json\" }]",
+                "shapes",
+            ),
         ];
         for (text, key) in cases {
             let c = Config::from_toml(text).unwrap();
@@ -672,6 +837,47 @@ mod tests {
         }
         let long = format!("prefix = \"{}\"", "p".repeat(MAX_PREFIX_LEN + 1));
         assert!(Config::from_toml(&long).unwrap().validate().is_err());
+    }
+
+    #[test]
+    fn a_stored_shape_loads_when_it_is_a_possible_hand_and_says_why_not_otherwise() {
+        let dir = std::env::temp_dir().join(format!("kinehand-shape-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let typical = kinehand_hand::params::HandShape::typical_adult();
+        let write = |name: &str, text: String| {
+            let path = dir.join(name);
+            std::fs::write(&path, text).unwrap();
+            "0=".to_owned() + path.to_str().unwrap()
+        };
+        let ok = write(
+            "ok.json",
+            format!("{{\"shape\": {:?}}}", typical.0.to_vec()),
+        );
+        let stored: StoredShape = ok.parse().unwrap();
+        assert_eq!(stored.stream, 0);
+        assert_eq!(stored.load().unwrap(), typical);
+
+        let mut tiny = typical;
+        tiny.0[15] = 0.5; // a 0.5 mm bone
+        let cases = [
+            write("short.json", "{\"shape\": [1.0, 2.0]}".into()),
+            write(
+                "bones.json",
+                format!("{{\"shape\": {:?}}}", tiny.0.to_vec()),
+            ),
+            write("other.json", "{\"joints\": []}".into()),
+            "0=/nonexistent/kinehand-shape.json".into(),
+        ];
+        for case in cases {
+            let s: StoredShape = case.parse().unwrap();
+            match s.load() {
+                Err(ConfigError::Invalid { key: "shapes", .. }) => {}
+                other => panic!("{case}: {other:?}"),
+            }
+        }
+        assert!("zero=a.json".parse::<StoredShape>().is_err());
+        assert!("a.json".parse::<StoredShape>().is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
@@ -742,6 +948,13 @@ mod tests {
             latency_budget_ms: Some(12.5),
             newest_first: Some(vec![2, 5]),
             smooth: Some(vec![1]),
+            lock_shape_after: Some(30),
+            lock_shape_confidence: Some(0.25),
+            lock_shape_refine: Some(crate::shape_lock::LockRefine::Ik),
+            shapes: Some(vec![
+                "0=a.json".parse().unwrap(),
+                "2=/tmp/b c.json".parse().unwrap(),
+            ]),
             worker_nice: Some(3),
             pin_workers: Some(true),
             worker_spin_us: Some(40),

@@ -42,6 +42,7 @@ pub mod config;
 mod fault;
 mod publisher;
 mod receiver;
+pub mod shape_lock;
 pub mod stats;
 mod worker;
 
@@ -246,7 +247,7 @@ fn spawn<T: Send + 'static>(
         .map_err(|e| ServiceError::Thread(format!("cannot start thread {name}: {e}")))
 }
 
-fn transport_error(what: &str) -> impl FnOnce(kinehand_client::Error) -> ServiceError + '_ {
+fn transport_error(what: &str) -> impl FnOnce(kinehand_client::CreateError) -> ServiceError + '_ {
     move |e| ServiceError::Transport(format!("{what}: {e}"))
 }
 
@@ -381,6 +382,47 @@ impl Service {
                 .collect(),
         );
 
+        // Shape lock-in: the stored shapes load (and are checked) before anything runs.
+        let lock_in = config.lock_shape_after > 0 || !config.shapes.is_empty();
+        let shape_locks: shape_lock::ShapeLocks = Arc::new(
+            config
+                .streams
+                .iter()
+                .map(|id| {
+                    let stored = config
+                        .shapes
+                        .iter()
+                        .find(|s| s.stream == *id)
+                        .map(|s| s.load())
+                        .transpose()?;
+                    Ok(Mutex::new(shape_lock::ShapeLock::new(
+                        config.lock_shape_after,
+                        stored,
+                    )))
+                })
+                .collect::<Result<Vec<_>, ConfigError>>()?,
+        );
+        // The IK re-posing's fitters live as long as the process (made once, leaked; a
+        // worker's scratch space is its own).
+        let fitters: Option<[&'static kinehand_hand::ik::Fitter<'static>; 2]> =
+            (lock_in && config.lock_shape_refine == shape_lock::LockRefine::Ik).then(|| {
+                let model: &'static kinehand_hand::fkine::HandModel = Box::leak(Box::default());
+                let map: &'static kinehand_hand::joint_map::JointMap = Box::leak(Box::new(
+                    kinehand_hand::joint_map::DatasetFormat::Hands17.joint_map(),
+                ));
+                [
+                    shape_lock::IK_ITERATIONS,
+                    kinehand_hand::ik::IkConfig::default().max_iterations,
+                ]
+                .map(|max_iterations| {
+                    let ik = kinehand_hand::ik::IkConfig {
+                        max_iterations,
+                        ..kinehand_hand::ik::IkConfig::default()
+                    };
+                    &*Box::leak(Box::new(kinehand_hand::ik::Fitter::new(model, map, ik)))
+                })
+            });
+
         let budget_ns = config.latency_budget_ns();
         let publisher = publisher::PublisherThread {
             senders,
@@ -427,6 +469,16 @@ impl Service {
                 pin: config.pin_workers,
                 spin_ns: config.worker_spin_us * 1000,
                 track_margin_mm: config.track_window_mm,
+                lock_in: lock_in.then(|| worker::LockIn {
+                    locks: Arc::clone(&shape_locks),
+                    min_confidence: config.lock_shape_confidence,
+                    model: kinehand_hand::fkine::HandModel::default(),
+                    ik: fitters.map(|[warm, cold]| worker::IkRefine {
+                        warm,
+                        cold,
+                        ws: std::cell::RefCell::new(Box::default()),
+                    }),
+                }),
                 faults,
                 warmed: warmed_tx.clone(),
             };
@@ -458,7 +510,7 @@ impl Service {
         let receiver = spawn("kh-receiver".into(), move || receiver.run())?;
 
         info!(
-            "serving streams {:?} under prefix {:?}: {} worker(s) × {} torch thread(s) on {}, max batch {}, window {} µs, budget {} ms, queue {} frames, {}{}{}{}",
+            "serving streams {:?} under prefix {:?}: {} worker(s) × {} torch thread(s) on {}, max batch {}, window {} µs, budget {} ms, queue {} frames, {}{}{}{}{}",
             config.streams,
             config.prefix,
             config.workers,
@@ -478,6 +530,17 @@ impl Service {
                 String::new()
             } else {
                 format!(", smoothed streams {:?}", config.smooth)
+            },
+            if lock_in {
+                format!(
+                    ", shapes locked after {} frames of confidence {} ({:?}), {} stored",
+                    config.lock_shape_after,
+                    config.lock_shape_confidence,
+                    config.lock_shape_refine,
+                    config.shapes.len()
+                )
+            } else {
+                String::new()
             },
             match (config.worker_nice, config.pin_workers) {
                 (0, false) => String::new(),

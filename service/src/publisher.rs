@@ -340,7 +340,7 @@ impl PublisherThread {
             .frames_lost
             .load(Ordering::Relaxed);
         let sent = if self.faults.publish_fails(r.sequence) {
-            Err(kinehand_client::Error::Transport {
+            Err(kinehand_client::TransportError {
                 op: "send result",
                 source: "injected fault".into(),
             })

@@ -38,7 +38,31 @@ use tracing::{error, warn};
 
 use crate::publisher::Answer;
 use crate::receiver::Job;
+use crate::shape_lock::ShapeLocks;
 use crate::{Counters, TextBuf};
+use kinehand_hand::fkine::HandModel;
+use kinehand_hand::ik::{Fitter, Workspace};
+use std::cell::RefCell;
+
+/// How a worker applies the shape lock-in (docs/DESIGN.md §5, "Shape lock-in").
+pub(crate) struct LockIn {
+    pub locks: ShapeLocks,
+    /// Least confidence of a frame that counts toward a lock.
+    pub min_confidence: f32,
+    pub model: HandModel,
+    /// With `lock-shape-refine = "ik"`: the fitters and this worker's scratch space.
+    pub ik: Option<IkRefine>,
+}
+
+/// The IK re-posing of the lock-in: fitters made once for the service (they only borrow the
+/// hand model and the 21-joint map) and this worker's scratch space.
+pub(crate) struct IkRefine {
+    /// A few steps from the stream's last fit.
+    pub warm: &'static Fitter<'static>,
+    /// A full fit from a rigid start, when there is no recent fit.
+    pub cold: &'static Fitter<'static>,
+    pub ws: RefCell<Box<Workspace>>,
+}
 
 /// A recycled frame buffer whose capacity exceeds this many times its last frame (or 64 Ki
 /// pixels) is shrunk to that frame.
@@ -108,6 +132,8 @@ pub(crate) struct Worker {
     /// A tracked frame is pre-processed within the last pose's box grown by this, mm (0: the
     /// whole image of the cube).
     pub track_margin_mm: f64,
+    /// Shape lock-in, when configured.
+    pub lock_in: Option<LockIn>,
     /// Injected faults (tests only; none by default).
     pub faults: crate::fault::Faults,
     /// Told once this worker has warmed up (the service is ready when every worker is).
@@ -441,12 +467,16 @@ impl Worker {
             for (dst, &src) in r.params.iter_mut().zip(params.0.iter()) {
                 *dst = src as f32;
             }
+            r.has_params = 1;
         }
         r.t = [e.t_mm.x as f32, e.t_mm.y as f32, e.t_mm.z as f32];
         r.alpha_z = e.alpha_z_rad as f32;
         r.scale = e.scale as f32;
         r.has_pose = 1;
         r.confidence = depth_agreement(crop.0, crop.1, &e.joints_camera_mm);
+        if let (Some(lock), Some(params)) = (&self.lock_in, &e.params_camera) {
+            self.apply_lock_in(lock, &p, params, &e.joints_camera_mm, crop, &mut r);
+        }
         if let Some(truth) = p.ground_truth.get() {
             r.set_gt_error(truth);
         }
@@ -467,6 +497,80 @@ impl Worker {
         );
         r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
         r
+    }
+
+    /// Re-poses `r` with its stream's locked shape, if the hand has one (else counts the frame
+    /// toward it). `fkine`: the frame's regressed pose with the median of the regressed
+    /// shapes. `ik`: the median of the shapes measured from the cascade's joints, and the pose
+    /// fitted to those joints with it (warm-started from the stream's last fit, else from a
+    /// rigid start). Joints, Λ and confidence follow; a fit that fails or gives non-finite
+    /// joints leaves the cascade's result.
+    fn apply_lock_in(
+        &self,
+        lock: &LockIn,
+        p: &Pending,
+        params: &kinehand_hand::params::HandParams,
+        cascade_joints: &kinehand_hand::fkine::Joints,
+        crop: (&CubeFrame, &[f32]),
+        r: &mut PoseResult,
+    ) {
+        let Some(slot) = lock.locks.get(p.stream_idx) else {
+            return;
+        };
+        let frame_shape = match &lock.ik {
+            None => params.shape(),
+            Some(_) => match kinehand_hand::shape::shape_from_joints(cascade_joints) {
+                Ok(m) => m.shape,
+                Err(_) => return,
+            },
+        };
+        let (shape, warm) = {
+            let mut s = slot.lock().unwrap_or_else(|e| e.into_inner());
+            let shape = s.observe(
+                r.capture_ns,
+                &frame_shape,
+                r.confidence >= lock.min_confidence,
+            );
+            (shape, s.warm_start(r.capture_ns))
+        };
+        let Some(shape) = shape else {
+            return;
+        };
+        let q = match &lock.ik {
+            None => {
+                let mut q = *params;
+                q.set_shape(&shape);
+                q
+            }
+            Some(ik) => {
+                let ws = &mut ik.ws.borrow_mut();
+                let fitted = match warm {
+                    Some(pose) => {
+                        let mut q = kinehand_hand::params::HandParams::from_parts(&shape, &pose);
+                        ik.warm.refine_pose(&mut q, cascade_joints, ws).map(|_| q)
+                    }
+                    None => ik.cold.fit_pose(&shape, cascade_joints, None, ws),
+                };
+                let Ok(q) = fitted else {
+                    return;
+                };
+                slot.lock()
+                    .unwrap_or_else(|e| e.into_inner())
+                    .set_fit(r.capture_ns, q.pose());
+                q
+            }
+        };
+        let joints = lock.model.fkine(&q);
+        if !joints.iter().all(|j| j.iter().all(|v| v.is_finite())) {
+            return;
+        }
+        for (dst, src) in r.joints.iter_mut().zip(&joints) {
+            *dst = [src.x as f32, src.y as f32, src.z as f32];
+        }
+        for (dst, &src) in r.params.iter_mut().zip(q.0.iter()) {
+            *dst = src as f32;
+        }
+        r.confidence = depth_agreement(crop.0, crop.1, &joints);
     }
 
     /// Budget check, localization and pre-processing of one job: either a pending slot in

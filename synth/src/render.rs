@@ -131,11 +131,9 @@ impl Capsule {
     }
 }
 
-/// The hand size of a shape: its total bone length over [`HandShape::typical_adult`]'s.
-/// The renderer scales every radius by it.
-pub fn hand_size(shape: &HandShape) -> f64 {
-    shape.total_bone_length() / HandShape::typical_adult().total_bone_length()
-}
+/// The hand size of a shape (its total bone length over [`HandShape::typical_adult`]'s); the
+/// renderer scales every radius by it.
+pub use kinehand_hand::surface::hand_size;
 
 /// Radii and lengths of the rendered volumes, mm.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -168,14 +166,8 @@ impl HandDimensions {
     /// The volumes of [`HandShape::typical_adult`] (total bone length about 790 mm).
     pub fn typical_adult() -> Self {
         HandDimensions {
-            bone_radius_mm: [
-                [12.0, 10.5, 8.5], // thumb: metacarpal (thenar), proximal, distal
-                [9.5, 8.5, 7.0],
-                [9.5, 8.5, 7.0],
-                [9.0, 8.0, 6.5],
-                [8.0, 7.0, 6.0],
-            ],
-            palm_half_thickness_mm: 13.5,
+            bone_radius_mm: kinehand_hand::surface::TYPICAL_ADULT_BONE_RADIUS_MM,
+            palm_half_thickness_mm: kinehand_hand::surface::TYPICAL_ADULT_PALM_HALF_THICKNESS_MM,
             knuckle_inset_mm: 8.0,
             wrist_half_width_mm: 28.0,
             forearm_wrist_radius_mm: 22.0,

@@ -34,7 +34,7 @@ fn serve(prefix: &str) -> Proc {
 fn send_frame(producer: &mut Producer) -> u64 {
     let mut frame = producer.loan(64, 48).expect("loan");
     frame.pixels_mut()[64 * 24 + 32] = 650;
-    frame.header_mut().hint = HandHint::com_uvd(32.0, 24.0, 650.0);
+    frame.set_hint(HandHint::com_uvd(32.0, 24.0, 650.0));
     producer.send(frame).expect("producer survives")
 }
 
@@ -63,6 +63,7 @@ fn every_frame_answered_once_in_order_across_three_processes() {
         let r = consumer
             .next(Duration::from_secs(20))
             .expect("receive")
+            .result()
             .unwrap_or_else(|| panic!("no result for frame {expected}"));
         assert_eq!(r.sequence, expected, "in order, none lost, none twice");
         assert_eq!(r.user_tag, expected);
@@ -116,6 +117,7 @@ fn a_new_producer_that_sends_a_burst_and_exits_at_once_loses_no_frame() {
         let r = consumer
             .next(Duration::from_secs(20))
             .expect("receive")
+            .result()
             .unwrap_or_else(|| panic!("no result for burst frame {expected}"));
         assert_eq!(r.sequence, expected, "in order, none lost");
         assert_eq!(r.status, Status::OK, "{}", r.reason_text());
@@ -127,8 +129,11 @@ fn a_new_producer_that_sends_a_burst_and_exits_at_once_loses_no_frame() {
 fn killed_consumer_leaves_producer_and_service_running_and_a_new_one_attaches() {
     let prefix = unique_prefix("kill");
     let mut echo = serve(&prefix);
-    let mut producer = Producer::new(&prefix, 0, 64, 48).expect("producer");
-    producer.set_intrinsics(475.065948, 475.065857, 31.5, 23.5);
+    let mut producer = Producer::builder(&prefix)
+        .max_size(64, 48)
+        .intrinsics(Intrinsics::new(475.065948, 475.065857, 31.5, 23.5))
+        .create()
+        .expect("producer");
 
     let mut victim = echo_process(
         "victim",
@@ -215,13 +220,17 @@ fn a_killed_and_restarted_service_needs_no_clean_up() {
     let prefix = unique_prefix("restart");
     let mut first = serve(&prefix);
     let consumer = Consumer::new(&prefix, 0).expect("consumer");
-    let mut producer = Producer::new(&prefix, 0, 64, 48).expect("producer");
-    producer.set_intrinsics(475.065948, 475.065857, 31.5, 23.5);
+    let mut producer = Producer::builder(&prefix)
+        .max_size(64, 48)
+        .intrinsics(Intrinsics::new(475.065948, 475.065857, 31.5, 23.5))
+        .create()
+        .expect("producer");
     let round_trip = |producer: &mut Producer| {
         let seq = send_frame(producer);
         let r = consumer
             .next(Duration::from_secs(2))
             .expect("receive")
+            .result()
             .filter(|r| r.sequence == seq);
         r.map(|r| r.status)
     };

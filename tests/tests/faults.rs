@@ -51,11 +51,14 @@ fn helper_streaming_producer() {
         }
         let mut frame = p.loan(W, H).expect("loan");
         render(frame.pixels_mut(), first + i);
-        let h = frame.header_mut();
+        let h = frame.raw_header_mut();
         h.sequence = first + i;
         h.user_tag = first + i;
-        let seq = p.send(frame).expect("send");
-        println!("sent {seq}");
+        // Said before the send: a kill between the two then leaves a frame announced but
+        // never sent (counted lost), never one sent but unannounced (the next producer would
+        // reuse its sequence).
+        println!("sending {}", first + i);
+        p.send(frame).expect("send");
         i += 1;
         std::thread::sleep(Duration::from_millis(2));
     }
@@ -65,7 +68,7 @@ fn helper_streaming_producer() {
 fn send_seq(p: &mut Producer, seq: u64) -> u64 {
     let mut frame = p.loan(W, H).expect("loan");
     render(frame.pixels_mut(), seq);
-    let h = frame.header_mut();
+    let h = frame.raw_header_mut();
     h.sequence = seq;
     h.user_tag = seq;
     p.send(frame).expect("send")
@@ -77,7 +80,11 @@ fn results_until(consumer: &Consumer, last: u64) -> Vec<PoseResult> {
     let mut got = Vec::new();
     let mut progress = Instant::now();
     loop {
-        match consumer.next(Duration::from_millis(200)).expect("receive") {
+        match consumer
+            .next(Duration::from_millis(200))
+            .expect("receive")
+            .result()
+        {
             Some(r) => {
                 let done = r.sequence >= last;
                 got.push(r);
@@ -100,7 +107,11 @@ fn stats_where(stats: &StatsConsumer, ok: impl Fn(&Stats) -> bool) -> Stats {
     let deadline = Instant::now() + RESULT_WAIT;
     let mut last = None;
     while Instant::now() < deadline {
-        if let Some(s) = stats.next(Duration::from_millis(200)).expect("stats") {
+        if let Some(s) = stats
+            .next(Duration::from_millis(200))
+            .expect("stats")
+            .result()
+        {
             if ok(&s) {
                 return s;
             }
@@ -138,7 +149,7 @@ fn a_killed_producer_leaves_the_service_serving_and_every_sequence_is_answered_o
     a.kill();
     let mut last_sent = None;
     while let Some(l) = a.line(Duration::from_millis(100)) {
-        if let Some(seq) = l.strip_prefix("sent ") {
+        if let Some(seq) = l.strip_prefix("sending ") {
             last_sent = Some(seq.parse::<u64>().unwrap());
         }
     }
@@ -245,7 +256,7 @@ fn a_slow_consumer_is_told_how_many_results_it_missed() {
     let mut p = producer(&prefix, 0);
     // One result taken, then the slow consumer looks away for more than its buffer holds.
     exchange(&pacer, 1, 1, |i| send_seq(&mut p, i));
-    assert!(slow.next(RESULT_WAIT).expect("receive").is_some());
+    assert!(slow.next(RESULT_WAIT).expect("receive").result().is_some());
     let n = qos::RESULTS_SUBSCRIBER_BUFFER as u64 + 60;
     let all = exchange(&pacer, n, 8, |i| send_seq(&mut p, i + 1));
     assert_eq!(all.len() as u64, n);
@@ -455,19 +466,19 @@ fn odd_frames_get_defined_statuses() {
         ),
         (
             "capture time 10 s in the future",
-            |f| f.header_mut().capture_ns = monotonic_ns() + 10_000_000_000,
+            |f| f.raw_header_mut().capture_ns = monotonic_ns() + 10_000_000_000,
             Status::BAD_FRAME,
             Reason::CAPTURE_IN_FUTURE,
         ),
         (
             "a centre hint at 1e-30 mm",
-            |f| f.header_mut().hint = HandHint::com_uvd(300.0, 240.0, 1e-30),
+            |f| f.raw_header_mut().hint = HandHint::com_uvd(300.0, 240.0, 1e-30),
             Status::BAD_FRAME,
             Reason::BAD_HINT,
         ),
         (
             "a centre hint at 1e9 mm",
-            |f| f.header_mut().hint = HandHint::com_uvd(300.0, 240.0, 1e9),
+            |f| f.raw_header_mut().hint = HandHint::com_uvd(300.0, 240.0, 1e9),
             Status::BAD_FRAME,
             Reason::BAD_HINT,
         ),
@@ -546,7 +557,7 @@ fn send_huge(p: &mut Producer, first: u64, n: u64) {
             px[v * HUGE as usize..v * HUGE as usize + w]
                 .copy_from_slice(&small[v * w..(v + 1) * w]);
         }
-        let hd = f.header_mut();
+        let hd = f.raw_header_mut();
         hd.sequence = k;
         hd.user_tag = k;
         p.send(f).expect("send");
@@ -571,8 +582,11 @@ fn huge_frames_are_held_to_the_frame_memory_budget_and_do_not_starve_another_str
     );
     let c0 = Consumer::new(&prefix, 0).expect("consumer 0");
     let c1 = Consumer::new(&prefix, 1).expect("consumer 1");
-    let mut huge = Producer::new(&prefix, 0, HUGE, HUGE).expect("huge producer");
-    huge.set_intrinsics(K.0, K.1, K.2, K.3);
+    let mut huge = Producer::builder(&prefix)
+        .max_size(HUGE, HUGE)
+        .intrinsics(Intrinsics::new(K.0, K.1, K.2, K.3))
+        .create()
+        .expect("huge producer");
     let mut small = producer(&prefix, 1);
     // Warm: both streams served once, then the baseline.
     exchange(&c1, 1, 1, |i| send_seq(&mut small, i));
@@ -627,7 +641,7 @@ fn helper_impostor() {
     };
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);
     println!();
-    let report = |what: &str, outcome: Result<(), kinehand_client::Error>| match outcome {
+    let report = |what: &str, outcome: Result<(), kinehand_client::CreateError>| match outcome {
         Ok(()) => println!("{what} opened"),
         Err(e) => println!("{what} refused: {e}"),
     };

@@ -58,6 +58,7 @@ fn every_frame_is_answered_exactly_once_in_order() {
         consumer
             .next(Duration::from_millis(500))
             .expect("receive")
+            .result()
             .is_none(),
         "exactly once: nothing more"
     );
@@ -66,7 +67,7 @@ fn every_frame_is_answered_exactly_once_in_order() {
     let deadline = Instant::now() + RESULT_WAIT;
     let last = loop {
         assert!(Instant::now() < deadline, "no stats counting {N} frames");
-        if let Some(s) = stats.next(Duration::from_secs(1)).expect("stats") {
+        if let Some(s) = stats.next(Duration::from_secs(1)).expect("stats").result() {
             if s.frames_out_total() >= N {
                 break s;
             }
@@ -125,7 +126,7 @@ fn several_consumers_of_one_stream_each_see_every_result_in_order() {
     // The second one was not read meanwhile: its buffer (256) holds all N.
     let mut second = Vec::new();
     while (second.len() as u64) < N {
-        match here[1].next(RESULT_WAIT).expect("receive") {
+        match here[1].next(RESULT_WAIT).expect("receive").result() {
             Some(r) => second.push(r),
             None => panic!("consumer b got {} of {N}", second.len()),
         }
@@ -172,7 +173,7 @@ fn a_burst_from_a_producer_that_exits_at_once_is_answered_in_full() {
     assert!(status.success(), "{status:?}");
     let mut results = Vec::new();
     while (results.len() as u64) < burst {
-        match consumer.next(RESULT_WAIT).expect("receive") {
+        match consumer.next(RESULT_WAIT).expect("receive").result() {
             Some(r) => results.push(r),
             None => panic!("{} of {burst} burst frames answered", results.len()),
         }
@@ -245,9 +246,9 @@ fn malformed_frames_get_bad_frame_with_the_reason_and_serving_goes_on() {
         if i % 2 == 1 || case.2 != Reason::ALL_ZERO_DEPTH {
             render(frame.pixels_mut(), i);
         }
-        frame.header_mut().user_tag = i;
+        frame.raw_header_mut().user_tag = i;
         if i % 2 == 0 {
-            (case.1)(frame.header_mut());
+            (case.1)(frame.raw_header_mut());
         }
         p.send(frame).expect("send")
     });
@@ -406,10 +407,18 @@ fn two_streams_each_consumer_sees_only_its_stream_in_order() {
             );
             s1 += 1;
         }
-        while let Some(r) = c0.next(Duration::from_millis(20)).expect("receive") {
+        while let Some(r) = c0
+            .next(Duration::from_millis(20))
+            .expect("receive")
+            .result()
+        {
             r0.push(r);
         }
-        while let Some(r) = c1.next(Duration::from_millis(20)).expect("receive") {
+        while let Some(r) = c1
+            .next(Duration::from_millis(20))
+            .expect("receive")
+            .result()
+        {
             r1.push(r);
         }
     }
@@ -457,7 +466,11 @@ fn helper_consumer() {
     println!("\nready");
     let end = Instant::now() + Duration::from_secs(300);
     while Instant::now() < end {
-        if let Some(r) = consumer.next(Duration::from_millis(200)).expect("receive") {
+        if let Some(r) = consumer
+            .next(Duration::from_millis(200))
+            .expect("receive")
+            .result()
+        {
             println!("result {} {}", r.sequence, r.status);
         }
     }
@@ -635,7 +648,7 @@ fn a_newest_first_stream_answers_overtaken_frames_superseded_and_serves_the_newe
         }
         let mut results = Vec::new();
         while (results.len() as u64) < N {
-            match consumer.next(RESULT_WAIT).expect("receive") {
+            match consumer.next(RESULT_WAIT).expect("receive").result() {
                 Some(r) => results.push(r),
                 None => panic!("no result for {RESULT_WAIT:?}: {} of {N}", results.len()),
             }
@@ -743,7 +756,11 @@ fn a_killed_and_restarted_service_needs_no_clean_up() {
         i += 1;
         let end = Instant::now() + wait;
         while Instant::now() < end {
-            if let Some(r) = consumer.next(Duration::from_millis(100)).expect("receive") {
+            if let Some(r) = consumer
+                .next(Duration::from_millis(100))
+                .expect("receive")
+                .result()
+            {
                 if r.sequence == seq {
                     return Some(r.status);
                 }
@@ -769,4 +786,174 @@ fn a_killed_and_restarted_service_needs_no_clean_up() {
     for _ in 0..5 {
         assert_eq!(round_trip(&mut p, RESULT_WAIT), Some(Status::OK));
     }
+}
+
+/// The results of `n` frames of the rendered hand (one at a time) from a service started
+/// with `args` (one worker at batch 1, so the same frames give the same raw estimates).
+fn run_frames(tag: &str, n: u64, args: &[&str]) -> Vec<PoseResult> {
+    let prefix = unique_prefix(tag);
+    let mut all = vec![
+        "--workers",
+        "1",
+        "--max-batch",
+        "1",
+        "--latency-budget-ms",
+        "30000",
+    ];
+    all.extend_from_slice(args);
+    let _svc = service(&prefix, &all);
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    let mut p = producer(&prefix, 0);
+    let hint = HandHint::com_uvd(300.0, 240.0, 455.0);
+    let results = exchange(&consumer, n, 1, |i| send_frame(&mut p, i, hint));
+    assert_in_order(&results, 0);
+    for r in &results {
+        assert_eq!(
+            (r.status, r.has_params),
+            (Status::OK, 1),
+            "frame {}: {}",
+            r.sequence,
+            r.reason_text()
+        );
+    }
+    results
+}
+
+fn shape_of(r: &PoseResult) -> [f32; 30] {
+    r.params[6..36].try_into().expect("30 shape values")
+}
+
+fn mean_distance(a: &PoseResult, b: &PoseResult) -> f64 {
+    a.joints
+        .iter()
+        .zip(&b.joints)
+        .map(|(p, q)| {
+            (0..3)
+                .map(|c| f64::from(p[c] - q[c]).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .sum::<f64>()
+        / NUM_JOINTS as f64
+}
+
+/// FKINE of a result's Λ against its joints, largest distance, mm.
+fn fkine_gap(r: &PoseResult) -> f64 {
+    let mut p = kinehand_hand::params::HandParams::default();
+    for (d, &s) in p.0.iter_mut().zip(&r.params) {
+        *d = f64::from(s);
+    }
+    let fk = kinehand_hand::fkine::HandModel::default().fkine(&p);
+    fk.iter()
+        .zip(&r.joints)
+        .map(|(f, j)| {
+            (0..3)
+                .map(|c| (f[c] - f64::from(j[c])).powi(2))
+                .sum::<f64>()
+                .sqrt()
+        })
+        .fold(0.0, f64::max)
+}
+
+/// The per-parameter median of `shapes` (an odd count).
+fn median(shapes: &[[f32; 30]]) -> [f32; 30] {
+    let mut m = [0.0f32; 30];
+    for (i, v) in m.iter_mut().enumerate() {
+        let mut col: Vec<f32> = shapes.iter().map(|s| s[i]).collect();
+        col.sort_by(f32::total_cmp);
+        *v = col[col.len() / 2];
+    }
+    m
+}
+
+#[test]
+fn a_locked_shape_is_the_median_of_the_first_frames_and_reposes_every_later_frame() {
+    let _turn = serial();
+    const N: u64 = 12;
+    const K: usize = 5;
+    let lock = ["--lock-shape-after", "5", "--lock-shape-confidence", "0"];
+    let raw = run_frames("svc-lock-off", N, &["--lock-shape-after", "0"]);
+    let fkine = run_frames(
+        "svc-lock-fkine",
+        N,
+        &[&lock[..], &["--lock-shape-refine", "fkine"]].concat(),
+    );
+    let ik = run_frames(
+        "svc-lock-ik",
+        N,
+        &[&lock[..], &["--lock-shape-refine", "ik"]].concat(),
+    );
+    // Before the lock: the cascade's own estimate, in every run.
+    for k in 0..K {
+        assert_eq!(fkine[k].params, raw[k].params, "frame {k} before the lock");
+        assert_eq!(fkine[k].joints, raw[k].joints);
+        assert_eq!(ik[k].params, raw[k].params);
+    }
+    // fkine: the median of the first K regressed shapes, with each frame's regressed pose.
+    let regressed: Vec<[f32; 30]> = raw[..K].iter().map(shape_of).collect();
+    let locked = median(&regressed);
+    // ik: the median of the shapes measured from the first K frames' joints.
+    let measured: Vec<[f32; 30]> = raw[..K]
+        .iter()
+        .map(|r| {
+            let joints = r
+                .joints
+                .map(|j| nalgebra::Vector3::new(f64::from(j[0]), f64::from(j[1]), f64::from(j[2])));
+            let m = kinehand_hand::shape::shape_from_joints(&joints).expect("a measurable hand");
+            m.shape.0.map(|v| v as f32)
+        })
+        .collect();
+    let locked_ik = median(&measured);
+    for k in K..N as usize {
+        assert_eq!(shape_of(&fkine[k]), locked, "frame {k}: the locked shape");
+        assert_eq!(
+            fkine[k].params[..6],
+            raw[k].params[..6],
+            "the frame's own pose"
+        );
+        assert_eq!(fkine[k].params[36..], raw[k].params[36..]);
+        assert_eq!(shape_of(&ik[k]), shape_of(&ik[K]), "frame {k}: one shape");
+        for (i, (a, b)) in shape_of(&ik[k]).iter().zip(&locked_ik).enumerate() {
+            assert!(
+                (a - b).abs() < 0.05,
+                "frame {k} shape value {i}: {a} vs {b}"
+            );
+        }
+        for r in [&fkine[k], &ik[k]] {
+            let gap = fkine_gap(r);
+            assert!(gap < 0.05, "frame {k}: joints {gap} mm from FKINE of Λ");
+        }
+        // The IK pose follows the cascade's joints with the measured shape.
+        let d = mean_distance(&ik[k], &raw[k]);
+        assert!(d < 10.0, "frame {k}: {d} mm from the cascade's joints");
+    }
+}
+
+#[test]
+fn a_stored_shape_is_used_from_the_first_frame_and_openxr_joints_follow_the_result() {
+    let _turn = serial();
+    let dir = std::env::temp_dir().join(format!("kinehand-stored-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let typical = kinehand_hand::params::HandShape::typical_adult();
+    let file = dir.join("user.json");
+    std::fs::write(&file, format!("{{\"shape\": {:?}}}", typical.0.to_vec())).unwrap();
+    let arg = format!("0={}", file.display());
+    let results = run_frames("svc-lock-stored", 4, &["--shape", &arg]);
+    let want: Vec<f32> = typical.0.iter().map(|&v| v as f32).collect();
+    for r in &results {
+        assert_eq!(shape_of(r).to_vec(), want, "frame {}", r.sequence);
+        assert!(fkine_gap(r) < 0.05);
+        // The 21 joints are among the OpenXR joints, where the mapping puts them.
+        let xr = kinehand_client::openxr::xr_joints(r).expect("a pose with Λ");
+        let at = |k: usize| xr[k].position_mm;
+        let close = |a: [f32; 3], b: [f32; 3]| {
+            (0..3).map(|c| (a[c] - b[c]).powi(2)).sum::<f32>().sqrt() < 0.05
+        };
+        assert!(close(at(1), r.joints[0]), "WRIST is W");
+        assert!(close(at(2), r.joints[1]), "THUMB_METACARPAL is TMCP");
+        assert!(close(at(5), r.joints[8]), "THUMB_TIP is TTIP");
+        assert!(close(at(7), r.joints[2]), "INDEX_PROXIMAL is IMCP");
+        assert!(close(at(25), r.joints[20]), "LITTLE_TIP is PTIP");
+    }
+    std::fs::remove_dir_all(&dir).unwrap();
 }

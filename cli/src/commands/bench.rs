@@ -13,7 +13,7 @@
 
 use crate::args::{check_rate, check_seconds, SynthLoopArgs};
 use crate::live::Tally;
-use crate::live::{cpu_seconds, resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
+use crate::live::{cpu_seconds, resolve_model, wait_for_service, ServiceArgs, ServiceProcess};
 use crate::live::{stop_on_signals, FrameLoop, FrameSender, Limits, Pace, SendReport};
 use crate::plot::{plot_latency, LatencyPoint};
 use anyhow::{bail, ensure, Context, Result};
@@ -231,7 +231,7 @@ pub fn run(args: BenchArgs) -> Result<()> {
 
     let consumer = Consumer::new(&prefix, args.stream)?;
     let mut sender = FrameSender::new(&frames, &prefix, args.stream)?;
-    std::thread::sleep(CONNECT_PAUSE);
+    wait_for_service(sender.producer(), &consumer)?;
     let answered = Arc::new(AtomicU64::new(0));
     let mut results = Vec::with_capacity(rates.len());
     for &rate in &rates {
@@ -401,7 +401,7 @@ fn bench_rate(
         });
         let mut done_at: Option<Instant> = None;
         loop {
-            if let Some(r) = consumer.next(Duration::from_millis(5))? {
+            if let Some(r) = consumer.next(Duration::from_millis(5))?.result() {
                 let received = monotonic_ns();
                 answered.fetch_add(1, Ordering::AcqRel);
                 let m0 = measure_from.load(Ordering::Acquire);

@@ -6,7 +6,7 @@
 //! the depth frame in grey, the service's estimated skeleton, the ground truth as crosses.
 
 use crate::args::{check_rate, check_seconds, SynthLoopArgs};
-use crate::live::{resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
+use crate::live::{resolve_model, wait_for_service, ServiceArgs, ServiceProcess};
 use crate::live::{stop_on_signals, FrameLoop, FrameSender, Limits, Pace};
 use crate::live::{Recorder, Watcher};
 use anyhow::{ensure, Context, Result};
@@ -113,7 +113,7 @@ pub fn run(args: DemoArgs) -> Result<()> {
         .map(|path| start_recorder(path, &prefix, &model, &service, &args.service))
         .transpose()?;
     let mut sender = FrameSender::new(&frames, &prefix, 0)?;
-    std::thread::sleep(CONNECT_PAUSE);
+    wait_for_service(sender.producer(), &consumer)?;
     let answered = Arc::new(AtomicU64::new(0));
     let pace = if args.rate > 0.0 {
         Pace::Fixed { fps: args.rate }

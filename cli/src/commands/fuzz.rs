@@ -14,7 +14,7 @@
 
 use crate::args::SynthLoopArgs;
 use crate::live::FrameLoop;
-use crate::live::{resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
+use crate::live::{resolve_model, wait_for_service, ServiceArgs, ServiceProcess};
 use anyhow::{bail, ensure, Context, Result};
 use clap::Args;
 use kinehand_client::prelude::*;
@@ -267,7 +267,7 @@ fn send(
         Depth::Saturated => px.fill(u16::MAX),
         Depth::Random => px.iter_mut().for_each(|v| *v = rng.random()),
     }
-    let hd = f.header_mut();
+    let hd = f.raw_header_mut();
     hd.width = b.width;
     hd.height = b.height;
     hd.sequence = seq;
@@ -321,11 +321,14 @@ pub fn run(args: FuzzArgs) -> Result<()> {
     };
     let bases = Bases::render()?;
     let consumer = Consumer::new(&prefix, args.stream)?;
-    let mut producer = Producer::new(&prefix, args.stream, bases.width, bases.height)
-        .with_context(|| format!("cannot create a producer for prefix {prefix:?}"))?;
     let (fx, fy, cx, cy) = bases.intrinsics;
-    producer.set_intrinsics(fx, fy, cx, cy);
-    std::thread::sleep(CONNECT_PAUSE);
+    let mut producer = Producer::builder(&prefix)
+        .stream(args.stream)
+        .max_size(bases.width, bases.height)
+        .intrinsics(Intrinsics::new(fx, fy, cx, cy))
+        .create()
+        .with_context(|| format!("cannot create a producer for prefix {prefix:?}"))?;
+    wait_for_service(&producer, &consumer)?;
 
     let mut rng = StdRng::seed_from_u64(args.seed);
     let mut counts = [0u64; 5];
@@ -341,7 +344,7 @@ pub fn run(args: FuzzArgs) -> Result<()> {
             send(&mut producer, &bases, base, &m, &mut rng, sent)?;
             sent += 1;
         }
-        match consumer.next(Duration::from_millis(100))? {
+        match consumer.next(Duration::from_millis(100))?.result() {
             Some(r) => {
                 last_progress = Instant::now();
                 if r.sequence != next_expected {

@@ -7,6 +7,7 @@ pub mod fit;
 pub mod fuzz;
 pub mod golden;
 pub mod hand_demo;
+pub mod lockin;
 pub mod record;
 pub mod score;
 pub mod smoothing;

@@ -101,7 +101,7 @@ fn live(args: &RecordArgs) -> Result<()> {
     // config file it was given.
     let mut service = BTreeMap::new();
     let stats = StatsConsumer::new(prefix)?;
-    match stats.next(STATS_WAIT)? {
+    match stats.next(STATS_WAIT)?.result() {
         Some(s) => {
             service.insert("workers".into(), s.workers.to_string());
             service.insert("streams".into(), s.streams.to_string());

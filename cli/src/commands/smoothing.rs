@@ -11,7 +11,7 @@
 //!   holding the last pose, extrapolating the raw poses, and extrapolating the filtered ones.
 
 use crate::args::{check_rate, check_seconds, SynthLoopArgs};
-use crate::live::{resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
+use crate::live::{resolve_model, wait_for_service, ServiceArgs, ServiceProcess};
 use crate::live::{stop_on_signals, FrameLoop, FrameSender, Limits, Pace};
 use anyhow::{ensure, Result};
 use clap::Args;
@@ -52,10 +52,10 @@ const HORIZONS_MS: [u64; 3] = [10, 20, 33];
 
 /// One result with a pose: capture time, estimate, the frame's ground truth.
 #[derive(Clone, Copy)]
-struct Sample {
-    t_ns: u64,
-    estimate: WireJoints,
-    truth: WireJoints,
+pub(crate) struct Sample {
+    pub t_ns: u64,
+    pub estimate: WireJoints,
+    pub truth: WireJoints,
 }
 
 pub fn run(args: SmoothingArgs) -> Result<()> {
@@ -95,8 +95,8 @@ pub fn run(args: SmoothingArgs) -> Result<()> {
         filter.min_cutoff_hz, filter.beta, filter.d_cutoff_hz, args.rate, args.seconds
     );
     let consumer = Consumer::new(&prefix, 0)?;
-    let still_samples = phase(&still, &consumer, &prefix, &args, &stop)?;
-    let moving_samples = phase(&moving, &consumer, &prefix, &args, &stop)?;
+    let still_samples = phase(&still, &consumer, &prefix, args.seconds, args.rate, &stop)?;
+    let moving_samples = phase(&moving, &consumer, &prefix, args.seconds, args.rate, &stop)?;
     service.stop()?;
     ensure!(
         still_samples.len() >= 20 && moving_samples.len() >= 20,
@@ -143,22 +143,24 @@ pub fn run(args: SmoothingArgs) -> Result<()> {
     Ok(())
 }
 
-/// Sends `frames` for `--seconds` at `--rate` and keeps every result with a pose.
-fn phase(
+/// Sends `frames` on stream 0 for `seconds` at `rate` frames/s and keeps every result with a
+/// pose, with the ground truth of its frame.
+pub(crate) fn phase(
     frames: &FrameLoop,
     consumer: &Consumer,
     prefix: &str,
-    args: &SmoothingArgs,
+    seconds: f64,
+    rate: f64,
     stop: &Arc<AtomicBool>,
 ) -> Result<Vec<Sample>> {
     let mut sender = FrameSender::new(frames, prefix, 0)?;
-    std::thread::sleep(CONNECT_PAUSE);
+    wait_for_service(sender.producer(), consumer)?;
     let limits = Limits {
-        seconds: Some(args.seconds),
+        seconds: Some(seconds),
         frames: None,
         stop: Arc::clone(stop),
     };
-    let pace = Pace::Fixed { fps: args.rate };
+    let pace = Pace::Fixed { fps: rate };
     let done = AtomicBool::new(false);
     let mut samples = Vec::new();
     let mut received = 0u64;
@@ -182,7 +184,7 @@ fn phase(
             r
         });
         while !done.load(Ordering::Acquire) {
-            if let Some(r) = consumer.next(Duration::from_millis(50))? {
+            if let Some(r) = consumer.next(Duration::from_millis(50))?.result() {
                 take(r, &mut samples, &mut received);
             }
         }
@@ -190,14 +192,14 @@ fn phase(
     })?;
     let drain = Instant::now();
     while received < report.sent && drain.elapsed() < GRACE {
-        if let Some(r) = consumer.next(Duration::from_millis(50))? {
+        if let Some(r) = consumer.next(Duration::from_millis(50))?.result() {
             take(r, &mut samples, &mut received);
         }
     }
     Ok(samples)
 }
 
-fn dist(a: &[f32; 3], b: &[f32; 3]) -> f64 {
+pub(crate) fn dist(a: &[f32; 3], b: &[f32; 3]) -> f64 {
     a.iter()
         .zip(b)
         .map(|(x, y)| (f64::from(*x) - f64::from(*y)).powi(2))
@@ -205,7 +207,7 @@ fn dist(a: &[f32; 3], b: &[f32; 3]) -> f64 {
         .sqrt()
 }
 
-fn joints_error(a: &WireJoints, b: &WireJoints) -> f64 {
+pub(crate) fn joints_error(a: &WireJoints, b: &WireJoints) -> f64 {
     a.iter().zip(b).map(|(p, q)| dist(p, q)).sum::<f64>() / a.len() as f64
 }
 

@@ -7,7 +7,7 @@
 //! run is shorter), peak and end over the rest of the run.
 
 use crate::args::SynthLoopArgs;
-use crate::live::{resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
+use crate::live::{resolve_model, wait_for_service, ServiceArgs, ServiceProcess};
 use crate::live::{stop_on_signals, FrameLoop, FrameSender, Limits, Pace};
 use anyhow::{ensure, Context, Result};
 use clap::Args;
@@ -117,7 +117,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
     );
     let consumer = Consumer::new(&prefix, 0)?;
     let mut sender = FrameSender::new(&frames, &prefix, 0)?;
-    std::thread::sleep(CONNECT_PAUSE);
+    wait_for_service(sender.producer(), &consumer)?;
     let before = sample(pid)?;
 
     let done = AtomicBool::new(false);
@@ -147,7 +147,7 @@ pub fn run(args: SoakArgs) -> Result<()> {
         let grace = Duration::from_millis(args.grace_ms);
         let mut done_at = None;
         loop {
-            if let Some(r) = consumer.next(Duration::from_millis(20))? {
+            if let Some(r) = consumer.next(Duration::from_millis(20))?.result() {
                 received += 1;
                 match r.status {
                     Status::OK => ok += 1,

@@ -90,18 +90,20 @@ pub fn send_camera(
                 );
             }
             drop(producer.take()); // the old port goes before the new one opens
-            let p = Producer::new(prefix, stream, k.width, k.height)
+            let p = Producer::builder(prefix)
+                .stream(stream)
+                .max_size(k.width, k.height)
+                .create()
                 .with_context(|| format!("cannot create a producer for prefix {prefix:?}"))?;
             producer = Some((p, k.width, k.height));
         }
         let (p, _, _) = producer.as_mut().expect("set above");
         let mut loan = p.loan(k.width, k.height)?;
         loan.pixels_mut().copy_from_slice(&pixels);
-        let h = loan.header_mut();
-        h.set_intrinsics(k.fx, k.fy, k.cx, k.cy);
-        h.depth_unit_mm = info.depth_unit_mm;
-        h.capture_ns = info.capture_ns;
-        h.user_tag = info.frame_index;
+        loan.set_intrinsics(Intrinsics::new(k.fx, k.fy, k.cx, k.cy))
+            .set_depth_unit_mm(info.depth_unit_mm)
+            .set_capture_ns(info.capture_ns)
+            .set_tag(info.frame_index);
         p.send(loan)?;
         report.sent += 1;
     }

@@ -8,7 +8,7 @@ use kinehand_data::labels::ModelJoints;
 use kinehand_data::readers::{intrinsics_of, ReadError};
 use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_hand::prelude::*;
-use kinehand_proto::{GroundTruth, HandHint, WireJoints};
+use kinehand_proto::{HandHint, WireJoints};
 use kinehand_synth::{
     motion, Background, NoiseOptions, RenderOptions, SamplerConfig, SynthConfig, SynthFrame,
     SynthRng, Synthesizer, Wall,
@@ -159,10 +159,10 @@ impl FrameLoop {
             let dst = (f.v0 + row) * w + f.u0;
             px[dst..dst + f.width].copy_from_slice(&f.pixels[row * f.width..(row + 1) * f.width]);
         }
-        let h = loan.header_mut();
-        h.user_tag = f.tag;
-        h.ground_truth = f.truth.map(GroundTruth::new).unwrap_or_default();
-        h.hint = f.hint;
+        loan.set_tag(f.tag).set_hint(f.hint);
+        if let Some(truth) = &f.truth {
+            loan.set_ground_truth(truth);
+        }
     }
 
     /// A smooth loop of one synthetic subject's hand: key poses from the synth crate's

@@ -16,5 +16,5 @@ pub use device::send_camera;
 pub use frames::FrameLoop;
 pub use recorder::{recording_metadata, Recorder};
 pub use sender::{stop_on_signals, AnswerCounter, FrameSender, Limits, Pace, SendReport};
-pub use service::{cpu_seconds, resolve_model, ServiceArgs, ServiceProcess, CONNECT_PAUSE};
+pub use service::{cpu_seconds, resolve_model, wait_for_service, ServiceArgs, ServiceProcess};
 pub use tally::{Tally, Watcher};

@@ -127,16 +127,24 @@ pub struct FrameSender<'a> {
 impl<'a> FrameSender<'a> {
     pub fn new(frames: &'a FrameLoop, prefix: &str, stream: u32) -> Result<Self> {
         let k = frames.intrinsics;
-        let mut producer = Producer::new(prefix, stream, k.width, k.height)
+        let producer = Producer::builder(prefix)
+            .stream(stream)
+            .max_size(k.width, k.height)
+            .intrinsics(Intrinsics::new(k.fx, k.fy, k.cx, k.cy))
+            .depth_unit_mm(frames.depth_unit_mm as f32)
+            .create()
             .with_context(|| format!("cannot create a producer for prefix {prefix:?}"))?;
-        producer.set_intrinsics(k.fx, k.fy, k.cx, k.cy);
-        producer.set_depth_unit_mm(frames.depth_unit_mm as f32);
         Ok(FrameSender {
             producer,
             frames,
             position: 0,
             first_send: None,
         })
+    }
+
+    /// The producer the frames go through.
+    pub fn producer(&self) -> &Producer {
+        &self.producer
     }
 
     /// The sequence number the next frame gets.
@@ -309,7 +317,7 @@ impl AnswerCounter {
             .name("answer-counter".into())
             .spawn(move || {
                 while !s.load(Ordering::Relaxed) {
-                    if consumer.next(Duration::from_millis(50))?.is_some() {
+                    if consumer.next(Duration::from_millis(50))?.result().is_some() {
                         a.fetch_add(1, Ordering::AcqRel);
                     }
                 }

@@ -119,9 +119,24 @@ const LOG_TAIL_LINES: usize = 30;
 const READY_TIMEOUT: Duration = Duration::from_secs(180);
 const STOP_TIMEOUT: Duration = Duration::from_secs(20);
 
-/// How long a tool waits after opening its ports before it sends, so that iceoryx2 has
-/// connected them to the service's (a frame sent before that is not lost, only early).
-pub const CONNECT_PAUSE: Duration = Duration::from_millis(200);
+/// How long a tool waits, at most, for the service's ports after opening its own (the service
+/// is ready by then: [`ServiceProcess`] waited for its ready line).
+const CONNECT_TIMEOUT: Duration = Duration::from_secs(10);
+
+/// Waits until the service takes the stream's frames and publishes its results, as seen from
+/// both of the tool's ports; an error when it does not within [`CONNECT_TIMEOUT`].
+pub fn wait_for_service(
+    producer: &kinehand_client::Producer,
+    consumer: &kinehand_client::Consumer,
+) -> Result<()> {
+    if !(producer.wait_for_service(CONNECT_TIMEOUT) && consumer.wait_for_service(CONNECT_TIMEOUT)) {
+        bail!(
+            "the service's ports for stream {} did not appear within {CONNECT_TIMEOUT:?}",
+            producer.stream()
+        );
+    }
+    Ok(())
+}
 
 /// A running `kinehand-service`.
 pub struct ServiceProcess {

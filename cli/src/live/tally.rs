@@ -288,7 +288,7 @@ impl Watcher {
         let wait = until
             .saturating_duration_since(now)
             .min(Duration::from_millis(100));
-        if let Some(r) = consumer.next(wait)? {
+        if let Some(r) = consumer.next(wait)?.result() {
             let received = monotonic_ns();
             self.total.record(&r, received);
             self.second.record(&r, received);

@@ -105,18 +105,19 @@ pub fn render(pixels: &mut [u16], i: u64) {
 }
 
 pub fn producer(prefix: &str, stream: u32) -> Producer {
-    let mut p = Producer::new(prefix, stream, W, H).expect("producer");
-    p.set_intrinsics(K.0, K.1, K.2, K.3);
-    p
+    Producer::builder(prefix)
+        .stream(stream)
+        .max_size(W, H)
+        .intrinsics(Intrinsics::new(K.0, K.1, K.2, K.3))
+        .create()
+        .expect("producer")
 }
 
 /// Sends one rendered frame, with `hint`.
 pub fn send_frame(producer: &mut Producer, i: u64, hint: HandHint) -> u64 {
     let mut frame = producer.loan(W, H).expect("loan");
     render(frame.pixels_mut(), i);
-    let header = frame.header_mut();
-    header.user_tag = i;
-    header.hint = hint;
+    frame.set_tag(i).set_hint(hint);
     producer.send(frame).expect("send")
 }
 
@@ -137,7 +138,11 @@ pub fn exchange(
             send(sent);
             sent += 1;
         }
-        match consumer.next(Duration::from_millis(200)).expect("receive") {
+        match consumer
+            .next(Duration::from_millis(200))
+            .expect("receive")
+            .result()
+        {
             Some(r) => {
                 got.push(r);
                 last_progress = Instant::now();
