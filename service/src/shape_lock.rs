@@ -98,14 +98,12 @@ impl ShapeLock {
         if confident && self.after > 0 && shape.0.iter().all(|v| v.is_finite()) {
             self.samples.push(shape.0);
             if self.samples.len() >= self.after {
-                self.locked = Some(median_shape(&mut self.samples));
+                self.locked = Some(median_shape(&self.samples));
             }
         }
         None
     }
-}
 
-impl ShapeLock {
     /// The last fitted pose, if it is at most [`WARM_START_NS`] from `capture_ns`.
     pub fn warm_start(&self, capture_ns: u64) -> Option<HandPose> {
         let (t, pose) = self.last_fit?;
@@ -125,12 +123,11 @@ impl ShapeLock {
 pub const WARM_START_NS: u64 = 100_000_000;
 
 /// The per-parameter median of the samples (robust to a few frames whose shape is off).
-/// Reorders the samples' values in place.
-fn median_shape(samples: &mut [[f64; N_SHAPE]]) -> HandShape {
+fn median_shape(samples: &[[f64; N_SHAPE]]) -> HandShape {
     let mut out = HandShape::default();
     let n = samples.len();
     for k in 0..N_SHAPE {
-        // Sort column k in place: the samples are only kept for this.
+        // Column k, sorted in a scratch array (no allocation).
         let mut col = [0.0f64; MAX_LOCK_FRAMES];
         let m = n.min(col.len());
         for (c, s) in col.iter_mut().zip(samples.iter()) {
