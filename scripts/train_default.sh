@@ -11,6 +11,9 @@
 # 2. target/models/default-100: a ParamNet on 100 more subjects (seed 3, 400 frames each, with
 #    background) on run 1's Box/Rot/ScaleNet; more subjects pay off on unseen hands
 #    (docs/VARIANTS.md, "Generalization to unseen hands").
+# 3. target/models/default-int8: run 2's cascade with its hidden fully connected layers in int8
+#    (activation scales calibrated on 1000 frames of run 2's training subjects), the export
+#    shipped (docs/TRAINING.md, "The int8 export").
 # Test: seed 1's five subjects with frame seed 1 (400 each) and five unseen subjects (seed 2,
 # frame seed 1, 400 each); seed 1's subjects are unseen by run 2's ParamNet.
 set -euo pipefail
@@ -31,6 +34,7 @@ synth train 1 0 5 8000 shared
 synth train-100 3 0 100 400 distinct
 synth test_seen 1 1 5 400 shared
 synth test_unseen 2 1 5 400 shared
+synth calib 3 0 100 10 distinct
 STEPS=${STEPS:-box=4000,rot=6000,scale=3000,param=16000}
 PARAM_STEPS=${PARAM_STEPS:-16000}
 pcnn=(--net pcnn --param-pcnn "1|8k3/2,16/2,32/2|512")
@@ -39,7 +43,9 @@ scripts/train_cascade.sh default-cascade --kind variable --stages box,rot,scale 
 scripts/train_cascade.sh default-100 --data ../target/data/train-100 --kind variable \
     --stages box,rot,scale --from ../target/models/default-cascade \
     --steps "param=$PARAM_STEPS" "${pcnn[@]}"
-run=target/models/default-100
+(cd training && python -m kinehand_training.quantize ../target/models/default-100 \
+    --calib ../target/data/calib --out ../target/models/default-int8)
+run=target/models/default-int8
 "$bin" eval --model "$run" --data "$data/test_seen" --data "$data/test_unseen" --out "$run/eval"
 mkdir -p models/default
 cp "$run/cascade.pt" "$run/manifest.json" "$run/log.jsonl" models/default/

@@ -347,20 +347,73 @@ impl Preprocessor {
                 a[du] = v;
             }
         }
-        let footprint_per_mm = fx_inv * ps_inv;
-        let mut any = false;
         // A hand close to the camera covers several camera pixels per grid cell even at the
         // cube's far side: then every `stride`-th pixel in each direction still puts a sample
         // into every cell, and the rest add nothing the z-buffer needs.
         let cells_px = ps * k.fx.min(k.fy.abs()) / (com_mm.z + half);
-        let stride = (cells_px.floor() as usize).max(1);
-        let band = raw_hi - raw_lo;
+        let scan = Scan {
+            pixels: &frame.pixels,
+            width: w,
+            u0,
+            u1,
+            v0,
+            v1,
+            stride: (cells_px.floor() as usize).max(1),
+            raw_lo,
+            band: raw_hi - raw_lo,
+            unit,
+            cy: k.cy,
+            fy_inv,
+            r1,
+            r2,
+            r_com,
+            half,
+            ps_inv,
+            n,
+            footprint_per_mm: fx_inv * ps_inv,
+        };
+        let any = self.scan(&scan);
+        if !any {
+            return Err(PreprocessError::EmptyCube);
+        }
+        out.geometry = geo;
+        // (median3x3 sets every value)
+        out.image.resize(n * n, 1.0);
+        let scale = 1.0 / half as f32;
+        median3x3(&self.zbuf, &mut out.image, scale, &mut self.median);
+        Ok(())
+    }
+
+    /// Which pixels scan: dispatches to an AVX2 build of [`Preprocessor::scan_pixels`] where
+    /// the CPU has it (the same `f64` operations, no fused multiply-add, so the same bits).
+    fn scan(&mut self, s: &Scan) -> bool {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            return unsafe { self.scan_pixels_avx2(s) };
+        }
+        self.scan_pixels(s)
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    fn scan_pixels_avx2(&mut self, s: &Scan) -> bool {
+        self.scan_pixels(s)
+    }
+
+    /// Puts every pixel of the scan that lies inside the cube into the z-buffer; whether any
+    /// did.
+    #[inline(always)]
+    fn scan_pixels(&mut self, s: &Scan) -> bool {
+        let (half, ps_inv, n, stride, raw_lo, band) =
+            (s.half, s.ps_inv, s.n, s.stride, s.raw_lo, s.band);
+        let mut any = false;
         // One unsigned compare for the depth band (0, no measurement, falls below it).
         let in_band = |raw: u16| raw.wrapping_sub(raw_lo) <= band;
         const BLOCK: usize = 32;
-        for v in (v0..=v1).step_by(stride) {
-            let row = &frame.pixels[v * w + u0..=v * w + u1];
-            let row_dir = r1 * ((v as f64 - k.cy) * fy_inv) + r2;
+        for v in (s.v0..=s.v1).step_by(stride) {
+            let row = &s.pixels[v * s.width + s.u0..=v * s.width + s.u1];
+            let row_dir = s.r1 * ((v as f64 - s.cy) * s.fy_inv) + s.r2;
             for (b, block) in row.chunks(BLOCK).enumerate() {
                 // Most of the window is empty or far: test a block at once (vectorized).
                 if !block.iter().fold(false, |acc, &raw| acc | in_band(raw)) {
@@ -375,14 +428,14 @@ impl Preprocessor {
                     // pixel as one at a time, so the same bits; the compiler vectorizes it).
                     let mut raw = [0u16; LANES];
                     raw[..group.len()].copy_from_slice(group);
-                    let d: [f64; LANES] = std::array::from_fn(|l| f64::from(raw[l]) * unit);
+                    let d: [f64; LANES] = std::array::from_fn(|l| f64::from(raw[l]) * s.unit);
                     let lane = |a: &[f64], dir: f64, rc: f64| -> [f64; LANES] {
                         let a = &a[base..base + LANES];
                         std::array::from_fn(|l| (a[l] + dir) * d[l] - rc)
                     };
-                    let cx = lane(&self.ray_x[0], row_dir.x, r_com.x);
-                    let cy = lane(&self.ray_x[1], row_dir.y, r_com.y);
-                    let cz = lane(&self.ray_x[2], row_dir.z, r_com.z);
+                    let cx = lane(&self.ray_x[0], row_dir.x, s.r_com.x);
+                    let cy = lane(&self.ray_x[1], row_dir.y, s.r_com.y);
+                    let cz = lane(&self.ray_x[2], row_dir.z, s.r_com.z);
                     // Written as "inside" so that a NaN point is outside.
                     let inside: [bool; LANES] = std::array::from_fn(|l| {
                         in_band(raw[l])
@@ -394,7 +447,18 @@ impl Preprocessor {
                         continue;
                     }
                     let z: [f32; LANES] = std::array::from_fn(|l| cz[l] as f32);
-                    let footprint: [f64; LANES] = std::array::from_fn(|l| d[l] * footprint_per_mm);
+                    let footprint: [f64; LANES] =
+                        std::array::from_fn(|l| d[l] * s.footprint_per_mm);
+                    // Grid cells of all lanes at once (vectorized; used for the lanes inside).
+                    // Inside the cube gx, gy lie in [0, n], so truncating through i32 is
+                    // `as usize`; a point a rounding error below `half` may land on n.
+                    let cell = |c: &[f64; LANES]| -> [usize; LANES] {
+                        std::array::from_fn(|l| {
+                            let g = (c[l] + half) * ps_inv;
+                            (g as i32 as usize).min(n - 1)
+                        })
+                    };
+                    let (gi, gj) = (cell(&cx), cell(&cy));
                     for l in 0..group.len() {
                         // (`stride` is 1 for all but close hands: skip the division then)
                         if !inside[l] || (stride > 1 && (base + l) % stride != 0) {
@@ -402,14 +466,7 @@ impl Preprocessor {
                         }
                         any = true;
                         if footprint[l] <= 1.0 {
-                            // Inside the cube gx, gy lie in [0, n], so truncating through i32
-                            // is `as usize` (without its costly saturation); a point a
-                            // rounding error below `half` may land on n.
-                            let gx = (cx[l] + half) * ps_inv;
-                            let gy = (cy[l] + half) * ps_inv;
-                            let i = (gx as i32 as usize).min(n - 1);
-                            let j = (gy as i32 as usize).min(n - 1);
-                            self.zbuf.put(i, j, z[l]);
+                            self.zbuf.put(gi[l], gj[l], z[l]);
                         } else {
                             self.splat_wide(cx[l], cy[l], z[l], footprint[l]);
                         }
@@ -417,16 +474,36 @@ impl Preprocessor {
                 }
             }
         }
-        if !any {
-            return Err(PreprocessError::EmptyCube);
-        }
-        out.geometry = geo;
-        out.image.clear();
-        out.image.resize(n * n, 1.0);
-        let scale = 1.0 / half as f32;
-        median3x3(&self.zbuf, &mut out.image, scale, &mut self.median);
-        Ok(())
+        any
     }
+}
+
+/// What the pixel scan of one frame needs, worked out once per frame by
+/// [`Preprocessor::run_within`].
+struct Scan<'a> {
+    pixels: &'a [u16],
+    width: usize,
+    /// The inclusive box of camera pixels scanned.
+    u0: usize,
+    u1: usize,
+    v0: usize,
+    v1: usize,
+    /// Every `stride`-th pixel in each direction.
+    stride: usize,
+    /// Raw depths in [raw_lo, raw_lo + band] can lie in the cube.
+    raw_lo: u16,
+    band: u16,
+    unit: f64,
+    cy: f64,
+    fy_inv: f64,
+    /// R_CAM's second and third columns and R_CAM·COM.
+    r1: Vector3<f64>,
+    r2: Vector3<f64>,
+    r_com: Vector3<f64>,
+    half: f64,
+    ps_inv: f64,
+    n: usize,
+    footprint_per_mm: f64,
 }
 
 /// The z-buffer: the nearest depth (cube z, mm) per grid cell, +∞ where nothing landed. It
@@ -445,6 +522,18 @@ struct ZBuffer {
 impl ZBuffer {
     fn clear(&mut self, n: usize) {
         let w = n + 2;
+        if self.n == n && self.cells.len() == w * w + LANES && self.spans.len() == n {
+            // Only what the last frame wrote (its spans): a hand covers a small part of the
+            // grid, and a whole-buffer fill is 127 KB per frame.
+            for (j, span) in self.spans.iter_mut().enumerate() {
+                if span.0 <= span.1 {
+                    let row = (j + 1) * w + 1;
+                    self.cells[row + span.0..=row + span.1].fill(f32::INFINITY);
+                }
+                *span = (usize::MAX, 0);
+            }
+            return;
+        }
         self.n = n;
         self.cells.clear();
         self.cells.resize(w * w + LANES, f32::INFINITY);
@@ -456,9 +545,9 @@ impl ZBuffer {
     #[inline(always)]
     fn put(&mut self, i: usize, j: usize, z: f32) {
         let cell = &mut self.cells[(j + 1) * (self.n + 2) + i + 1];
-        if z < *cell {
-            *cell = z;
-        }
+        // Branch-free (a min instruction): several camera pixels land in one cell, in no
+        // predictable order. `z` is finite, so this is `if z < cell { cell = z }`.
+        *cell = if z < *cell { z } else { *cell };
         let span = &mut self.spans[j];
         span.0 = span.0.min(i);
         span.1 = span.1.max(i);
@@ -514,6 +603,23 @@ fn median3(a: f32, b: f32, c: f32) -> f32 {
 /// its three mids, the lowest of its three highs) — exactly the median of the nine, for any
 /// values — so a sorted column serves the three windows that contain it.
 fn median3x3(zb: &ZBuffer, out: &mut [f32], scale: f32, scratch: &mut MedianScratch) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { median3x3_avx2(zb, out, scale, scratch) };
+    }
+    median3x3_body(zb, out, scale, scratch)
+}
+
+/// [`median3x3`] built for AVX2 (eight lanes in one register; the same operations).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn median3x3_avx2(zb: &ZBuffer, out: &mut [f32], scale: f32, scratch: &mut MedianScratch) {
+    median3x3_body(zb, out, scale, scratch)
+}
+
+#[inline(always)]
+fn median3x3_body(zb: &ZBuffer, out: &mut [f32], scale: f32, scratch: &mut MedianScratch) {
     let n = zb.n;
     let w = n + 2;
     out[..n * n].fill(1.0);

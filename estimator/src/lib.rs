@@ -52,6 +52,23 @@ pub(crate) const MEASURED_BELOW: f32 = (1.0f64 - 1e-3) as f32;
 /// with fewer than 2 measured pixels is background (+1), else the mean of its measured ones.
 /// Non-finite pixels count as not measured. `dst` holds (n/2)² values.
 pub fn pool_depth2(src: &[f32], n: usize, dst: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { pool_depth2_avx2(src, n, dst) };
+    }
+    pool_depth2_body(src, n, dst)
+}
+
+/// [`pool_depth2`] built for AVX2 (eight `f32` lanes per register; the same operations, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn pool_depth2_avx2(src: &[f32], n: usize, dst: &mut [f32]) {
+    pool_depth2_body(src, n, dst)
+}
+
+#[inline(always)]
+fn pool_depth2_body(src: &[f32], n: usize, dst: &mut [f32]) {
     let m = n / 2;
     debug_assert!(src.len() >= n * n && dst.len() >= m * m);
     // Eight outputs at a time in plain arrays, so the compiler vectorizes the sums and the
@@ -214,7 +231,8 @@ impl CascadeTimes {
 
 /// A loaded model.
 pub struct Estimator {
-    module: tch::CModule,
+    /// Shared with the [`CacheWarmer`]s made from it.
+    module: std::sync::Arc<tch::CModule>,
     manifest: Manifest,
     dir: PathBuf,
     model: HandModel,
@@ -260,22 +278,7 @@ impl Estimator {
                 source,
             }
         })?;
-        let mut e = Estimator {
-            module,
-            manifest,
-            dir,
-            model: HandModel::default(),
-            device: options.device,
-            out: Vec::new(),
-            t: Vec::new(),
-            alpha: Vec::new(),
-            s: Vec::new(),
-            half: Vec::new(),
-            quarter: Vec::new(),
-            stage_in: Vec::new(),
-            planes: SourcePlanes::default(),
-            times: CascadeTimes::default(),
-        };
+        let mut e = Estimator::on(std::sync::Arc::new(module), manifest, dir, options.device);
         if options.warmup_batch > 0 {
             // Background everywhere: a valid input that exercises every stage.
             let n = options.warmup_batch;
@@ -294,6 +297,53 @@ impl Estimator {
 
     pub fn manifest(&self) -> &Manifest {
         &self.manifest
+    }
+
+    /// Another estimator on the same module (the same weights in memory, one copy for every
+    /// worker: less for the caches to hold) with buffers of its own, so it can run on another
+    /// thread at the same time (libtorch inference is read-only on the module).
+    pub fn sharing(&self) -> Estimator {
+        Estimator::on(
+            std::sync::Arc::clone(&self.module),
+            self.manifest.clone(),
+            self.dir.clone(),
+            self.device,
+        )
+    }
+
+    /// An estimator on a loaded module, with empty buffers.
+    fn on(
+        module: std::sync::Arc<tch::CModule>,
+        manifest: Manifest,
+        dir: PathBuf,
+        device: tch::Device,
+    ) -> Estimator {
+        Estimator {
+            module,
+            manifest,
+            dir,
+            model: HandModel::default(),
+            device,
+            out: Vec::new(),
+            t: Vec::new(),
+            alpha: Vec::new(),
+            s: Vec::new(),
+            half: Vec::new(),
+            quarter: Vec::new(),
+            stage_in: Vec::new(),
+            planes: SourcePlanes::default(),
+            times: CascadeTimes::default(),
+        }
+    }
+
+    /// A handle that runs this estimator's module (the same weights in memory) on a
+    /// background input from another thread: see [`CacheWarmer`].
+    pub fn cache_warmer(&self) -> Result<CacheWarmer> {
+        CacheWarmer::new(
+            std::sync::Arc::clone(&self.module),
+            &self.manifest,
+            self.device,
+        )
     }
 
     /// Where the last [`Estimator::estimate`] spent its time.
@@ -561,6 +611,91 @@ impl Estimator {
             &mut self.out,
         )?;
         self.times.module_ns[3] = elapsed_ns(t1);
+        Ok(())
+    }
+}
+
+/// Pulls a module's weights back into the CPU caches from another thread.
+///
+/// At camera rates a worker's caches go cold between two frames (on the shared development
+/// machine, in 1–5 ms even while the core spins: the weights come back from memory at about
+/// 13 GB/s instead of 60 GB/s from L3), and the cascade of a lone frame takes twice its
+/// back-to-back time. Run on an idle core while the worker pre-processes a frame, one pass over
+/// a background input reads the weights in the cascade's own order just ahead of the worker
+/// (the module is shared, so they are the same bytes; inference is read-only and libtorch
+/// modules may run on several threads at once). The results are thrown away.
+pub struct CacheWarmer {
+    module: std::sync::Arc<tch::CModule>,
+    /// (entry, inputs) per call of one pass.
+    calls: Vec<(&'static str, Vec<tch::Tensor>)>,
+}
+
+impl std::fmt::Debug for CacheWarmer {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("CacheWarmer")
+            .field("calls", &self.calls.len())
+            .finish()
+    }
+}
+
+impl CacheWarmer {
+    fn new(
+        module: std::sync::Arc<tch::CModule>,
+        m: &Manifest,
+        device: tch::Device,
+    ) -> Result<CacheWarmer> {
+        let ones = |shape: &[i64]| tch::Tensor::ones(shape, tch::kind::FLOAT_CPU).to_device(device);
+        let background = |px: usize, patch: usize| {
+            let side = (px / patch) as i64;
+            vec![ones(&[1, (patch * patch) as i64, side, side])]
+        };
+        let mut calls = Vec::new();
+        match m.entry {
+            Entry::Stages => {
+                let v = &m.variant;
+                if v.has(Stage::Box) {
+                    calls.push(("box_stage", background(QUARTER_PX, m.patches.box_net)));
+                }
+                if v.has(Stage::Rot) {
+                    calls.push(("rot_stage", background(m.aux_px, m.patches.rot)));
+                }
+                if v.has(Stage::Scale) {
+                    calls.push(("scale_stage", background(m.aux_px, m.patches.scale)));
+                }
+                calls.push(("param_stage", background(m.crop_px, m.patches.param)));
+            }
+            // (older exports: their own entries, which take the whole crop)
+            Entry::Forward => calls.push((
+                "forward",
+                vec![ones(&[1, INPUT_PX as i64, INPUT_PX as i64])],
+            )),
+            Entry::ForwardPooled => calls.push((
+                "forward_pooled",
+                vec![
+                    ones(&[1, 1, HALF_PX as i64, HALF_PX as i64]),
+                    ones(&[1, 1, QUARTER_PX as i64, QUARTER_PX as i64]),
+                ],
+            )),
+        }
+        let w = CacheWarmer { module, calls };
+        w.warm()?;
+        Ok(w)
+    }
+
+    /// One pass over the weights (about one batch-1 cascade of work).
+    pub fn warm(&self) -> Result<()> {
+        let _guard = tch::no_grad_guard();
+        for (method, inputs) in &self.calls {
+            if let [input] = inputs.as_slice() {
+                let _ = self.module.method_ts(method, std::slice::from_ref(input))?;
+            } else {
+                let inputs: Vec<tch::IValue> = inputs
+                    .iter()
+                    .map(|t| tch::IValue::Tensor(t.shallow_clone()))
+                    .collect();
+                self.module.method_is(method, &inputs)?;
+            }
+        }
         Ok(())
     }
 }

@@ -107,6 +107,23 @@ const LANES: usize = 8;
 /// conventions: values z/h in [−1, 1], +1 background) into `out` (`px²` values in patch
 /// layout).
 pub fn sample_window(src: &SourcePlanes, pose: &WindowPose, shape: &WindowShape, out: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { sample_window_avx2(src, pose, shape, out) };
+    }
+    sample_window_body(src, pose, shape, out)
+}
+
+/// [`sample_window`] built for AVX2 (eight `f32` lanes per register; the same operations, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn sample_window_avx2(src: &SourcePlanes, pose: &WindowPose, shape: &WindowShape, out: &mut [f32]) {
+    sample_window_body(src, pose, shape, out)
+}
+
+#[inline(always)]
+fn sample_window_body(src: &SourcePlanes, pose: &WindowPose, shape: &WindowShape, out: &mut [f32]) {
     let px = shape.px;
     let n = src.n;
     debug_assert!(out.len() >= px * px && px % shape.patch == 0 && px % LANES == 0);

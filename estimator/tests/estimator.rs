@@ -264,3 +264,52 @@ fn a_batch_of_the_wrong_size_is_an_error_and_nan_pixels_are_background() {
         assert!((a - b).norm() < 1e-6, "{a} vs {b}");
     }
 }
+
+#[test]
+fn the_shipped_model_gives_a_frame_the_same_pose_alone_and_in_a_batch() {
+    // The service batches whatever is queued: a frame's pose must not depend on its
+    // batchmates (a dynamically quantized model, whose activation scale is the batch's, fails
+    // this by millimetres; the shipped int8 model's scales are fixed).
+    let dir = kinehand_tests::workspace_root().join("models/default");
+    let mut est = Estimator::load(&dir, EstimatorOptions::default()).unwrap();
+    let n = 8;
+    let side = kinehand_estimator::INPUT_PX;
+    let mut images = vec![1.0f32; n * INPUT_LEN];
+    for (k, image) in images.chunks_exact_mut(INPUT_LEN).enumerate() {
+        // a palm-sized blob, tilted in depth, at a different place and size per frame
+        let (cx, cy, r) = (
+            70.0 + 5.0 * k as f32,
+            95.0 - 4.0 * k as f32,
+            30.0 + 3.0 * k as f32,
+        );
+        for (i, v) in image.iter_mut().enumerate() {
+            let (x, y) = ((i % side) as f32, (i / side) as f32);
+            let d2 = ((x - cx) / r).powi(2) + ((y - cy) / (1.4 * r)).powi(2);
+            if d2 < 1.0 {
+                *v = -0.2 + 0.1 * d2 + 0.002 * (x - cx) - 0.05 * k as f32;
+            }
+        }
+    }
+    let frames = frames(n);
+    let mut batched = vec![Estimate::default(); n];
+    est.estimate(&images, &frames, &mut batched).unwrap();
+    let mut alone = vec![Estimate::default(); 1];
+    for k in 0..n {
+        est.estimate(
+            &images[k * INPUT_LEN..(k + 1) * INPUT_LEN],
+            &frames[k..k + 1],
+            &mut alone,
+        )
+        .unwrap();
+        for (a, b) in batched[k]
+            .joints_camera_mm
+            .iter()
+            .zip(&alone[0].joints_camera_mm)
+        {
+            assert!(
+                (a - b).norm() < 1e-3,
+                "frame {k}: {a} in the batch, {b} alone"
+            );
+        }
+    }
+}

@@ -18,6 +18,9 @@
 //! worker-nice = 0         # nice value of the worker threads (above 0: receiver and
 //!                         # publisher wake up ahead of a busy worker)
 //! pin-workers = false     # pin worker i to CPU i (mod the CPUs this process may use)
+//! share-model = true      # one copy of the model's weights for all workers
+//! warm-caches = false     # an idle service re-runs the weights on a helper thread when a
+//!                         # frame arrives (p50 −0.3 ms at camera rates, +50 % CPU)
 //! device = "cpu"          # or "cuda"
 //! torch-threads = 1
 //! spin = false
@@ -121,6 +124,16 @@ pub struct Config {
     pub worker_nice: i32,
     /// Pin worker i to the i-th CPU this process may run on (mod their number).
     pub pin_workers: bool,
+    /// All workers run one copy of the model (its weights once in memory, so the caches hold
+    /// one copy, not one per worker); `false`: each worker loads its own.
+    pub share_model: bool,
+    /// When a frame arrives at a service with no frame in work, a helper thread runs the
+    /// model once on a background input while the worker pre-processes the frame, so the
+    /// weights are back in the caches when the worker needs them (at camera rates the caches
+    /// go cold between frames). Needs `share-model`. Off by default: it lowers p50 by about
+    /// 0.3 ms at 30 and 90 FPS but not p99, and costs half as much CPU again
+    /// (docs/PERFORMANCE.md).
+    pub warm_caches: bool,
     /// How long an idle worker polls the job queue before it sleeps, µs (0: it sleeps at
     /// once). Polling keeps its core out of idle states and its caches warm, at the cost of
     /// that core.
@@ -165,6 +178,8 @@ impl Default for Config {
             shapes: Vec::new(),
             worker_nice: 0,
             pin_workers: false,
+            share_model: true,
+            warm_caches: false,
             worker_spin_us: 0,
             track_window_mm: 0.0,
             device: Device::Cpu,
@@ -340,6 +355,13 @@ pub struct Tuning {
     /// Pin worker i to CPU i (`--pin-workers`, or `--pin-workers false`).
     #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
     pub pin_workers: Option<bool>,
+    /// One copy of the model for all workers (`--share-model false`: one per worker).
+    #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
+    pub share_model: Option<bool>,
+    /// Re-run the weights on a helper thread when a frame reaches an idle service
+    /// (`--warm-caches`, or `--warm-caches false`).
+    #[arg(long, value_name = "BOOL", num_args = 0..=1, default_missing_value = "true")]
+    pub warm_caches: Option<bool>,
     /// How long an idle worker polls for a frame before it sleeps, µs.
     #[arg(long, value_name = "US")]
     pub worker_spin_us: Option<u64>,
@@ -427,6 +449,8 @@ impl Tuning {
         }
         push("--worker-nice", self.worker_nice.map(|v| v.to_string()));
         push("--pin-workers", self.pin_workers.map(|v| v.to_string()));
+        push("--share-model", self.share_model.map(|v| v.to_string()));
+        push("--warm-caches", self.warm_caches.map(|v| v.to_string()));
         push(
             "--worker-spin-us",
             self.worker_spin_us.map(|v| v.to_string()),
@@ -527,6 +551,8 @@ impl Config {
         set(&mut self.shapes, &o.tuning.shapes);
         set(&mut self.worker_nice, &o.tuning.worker_nice);
         set(&mut self.pin_workers, &o.tuning.pin_workers);
+        set(&mut self.share_model, &o.tuning.share_model);
+        set(&mut self.warm_caches, &o.tuning.warm_caches);
         set(&mut self.worker_spin_us, &o.tuning.worker_spin_us);
         set(&mut self.track_window_mm, &o.tuning.track_window_mm);
         set(&mut self.device, &o.tuning.device);
@@ -957,6 +983,8 @@ mod tests {
             ]),
             worker_nice: Some(3),
             pin_workers: Some(true),
+            share_model: Some(false),
+            warm_caches: Some(false),
             worker_spin_us: Some(40),
             track_window_mm: Some(60.0),
             device: Some(Device::Cuda),

@@ -232,6 +232,7 @@ pub struct ServiceHandle {
     counters: Arc<Counters>,
     receiver: Option<JoinHandle<Result<(), ServiceError>>>,
     workers: Vec<JoinHandle<()>>,
+    warmer: Option<JoinHandle<()>>,
     publisher: Option<JoinHandle<Summary>>,
     // Dropped after the threads are joined (their ports belong to it).
     _node: Option<Node<Ipc>>,
@@ -328,16 +329,16 @@ impl Service {
             );
         }
 
+        let model_error = |e: kinehand_estimator::EstimatorError| ServiceError::Model {
+            dir: config.model_dir.clone(),
+            message: first_line(&e.to_string()).to_owned(),
+        };
         let load = |i: usize| -> Result<Estimator, ServiceError> {
             let options = EstimatorOptions {
                 device,
                 // No warm-up at load: `warm_up` below runs every batch size the worker will
                 // use (and fails the start the same way if the model cannot run).
                 warmup_batch: 0,
-            };
-            let model_error = |e: kinehand_estimator::EstimatorError| ServiceError::Model {
-                dir: config.model_dir.clone(),
-                message: first_line(&e.to_string()).to_owned(),
             };
             let mut e = Estimator::load(&config.model_dir, options).map_err(model_error)?;
             warm_up(&mut e, config.max_batch, false).map_err(model_error)?;
@@ -351,9 +352,30 @@ impl Service {
             }
             Ok(e)
         };
-        let estimators = (0..config.workers)
-            .map(load)
-            .collect::<Result<Vec<_>, _>>()?;
+        // One module for every worker (its weights once in memory), or one each.
+        let shared = config.share_model || config.workers == 1;
+        let estimators = if shared {
+            let mut all = vec![load(0)?];
+            for _ in 1..config.workers {
+                let mut e = all[0].sharing();
+                warm_up(&mut e, config.max_batch, false).map_err(model_error)?;
+                all.push(e);
+            }
+            all
+        } else {
+            (0..config.workers)
+                .map(load)
+                .collect::<Result<Vec<_>, _>>()?
+        };
+        // The cache warmer (docs/PERFORMANCE.md): only where one module serves every worker.
+        let warmer = if config.warm_caches && shared {
+            Some(estimators[0].cache_warmer().map_err(model_error)?)
+        } else {
+            if config.warm_caches {
+                warn!("warm-caches needs share-model with several workers: off");
+            }
+            None
+        };
 
         let mut streams = Vec::with_capacity(config.streams.len());
         let mut senders = Vec::with_capacity(config.streams.len());
@@ -494,7 +516,26 @@ impl Service {
             }
         }
 
+        let (warm_tx, warm_thread) = match warmer {
+            Some(warmer) => {
+                let (tx, rx) = crossbeam_channel::bounded::<()>(1);
+                let torch_threads = config.torch_threads;
+                let thread = spawn("kh-warmer".into(), move || {
+                    tch::set_num_threads(torch_threads as i32);
+                    // Ends when the receiver drops its sender.
+                    while rx.recv().is_ok() {
+                        if let Err(e) = warmer.warm() {
+                            warn!("cache warmer: {e}; it stops");
+                            break;
+                        }
+                    }
+                })?;
+                (Some(tx), Some(thread))
+            }
+            None => (None, None),
+        };
         let receiver = receiver::ReceiverThread {
+            warm: warm_tx.map(receiver::WarmTrigger::new),
             streams,
             jobs: jobs_tx,
             pool: pool_rx,
@@ -510,12 +551,22 @@ impl Service {
         let receiver = spawn("kh-receiver".into(), move || receiver.run())?;
 
         info!(
-            "serving streams {:?} under prefix {:?}: {} worker(s) × {} torch thread(s) on {}, max batch {}, window {} µs, budget {} ms, queue {} frames, {}{}{}{}{}",
+            "serving streams {:?} under prefix {:?}: {} worker(s) × {} torch thread(s) on {} ({}{}), max batch {}, window {} µs, budget {} ms, queue {} frames, {}{}{}{}{}",
             config.streams,
             config.prefix,
             config.workers,
             config.torch_threads,
             config.device,
+            if shared {
+                "one copy of the model"
+            } else {
+                "a copy of the model per worker"
+            },
+            if warm_thread.is_some() {
+                ", caches warmed"
+            } else {
+                ""
+            },
             config.max_batch,
             config.batch_window_us,
             config.latency_budget_ms,
@@ -555,6 +606,7 @@ impl Service {
             counters,
             receiver: Some(receiver),
             workers,
+            warmer: warm_thread,
             publisher: Some(publisher),
             _node: Some(node),
         })
@@ -603,6 +655,12 @@ impl ServiceHandle {
                 Ok(Ok(())) => {}
                 Ok(Err(e)) => failure = Some(e),
                 Err(_) => failure = Some(ServiceError::Thread("the receiver panicked".into())),
+            }
+        }
+        // (the receiver's end closed the warmer's channel)
+        if let Some(w) = self.warmer.take() {
+            if w.join().is_err() {
+                failure = Some(ServiceError::Thread("the cache warmer panicked".into()));
             }
         }
         for (i, w) in self.workers.drain(..).enumerate() {

@@ -101,6 +101,8 @@ pub(crate) struct ReceiverThread {
     pub counters: Arc<Counters>,
     pub stop: Arc<AtomicBool>,
     pub spin: bool,
+    /// Wakes the cache warmer when a frame reaches an idle service (`warm-caches`).
+    pub warm: Option<WarmTrigger>,
     /// The frame memory budget, bytes: all buffers, and one stream's frames in flight.
     pub budget_bytes: u64,
     pub stream_share_bytes: u64,
@@ -108,6 +110,39 @@ pub(crate) struct ReceiverThread {
     pub spare: RefCell<Vec<DepthFrame>>,
     /// The pool's size and use, for trimming it.
     pub pool_use: PoolUse,
+}
+
+/// When to wake the cache warmer: for a frame that finds no other frame queued, after a
+/// pause of the stream long enough for the caches to have gone cold.
+pub(crate) struct WarmTrigger {
+    tx: Sender<()>,
+    last_frame: Cell<Option<Instant>>,
+}
+
+impl WarmTrigger {
+    /// Shorter pauses leave the weights in the caches (on the development machine they are
+    /// evicted within 1–5 ms; docs/PERFORMANCE.md).
+    const AFTER_PAUSE: Duration = Duration::from_millis(2);
+
+    pub fn new(tx: Sender<()>) -> Self {
+        WarmTrigger {
+            tx,
+            last_frame: Cell::new(None),
+        }
+    }
+
+    /// A frame was queued; `queued` frames wait now (this one included).
+    fn frame_queued(&self, queued: usize) {
+        let now = Instant::now();
+        let paused = self
+            .last_frame
+            .replace(Some(now))
+            .is_none_or(|t| now.duration_since(t) >= Self::AFTER_PAUSE);
+        if paused && queued <= 1 {
+            // A warmer still busy with the last one is warm enough: nothing waits for it.
+            let _ = self.tx.try_send(());
+        }
+    }
 }
 
 /// How many frame buffers exist and the most that were out (queued or with a worker) at once
@@ -506,7 +541,11 @@ impl ReceiverThread {
             received_ns,
             frame,
         };
-        if let Err(e) = self.jobs.try_send(job) {
+        let sent = self.jobs.try_send(job);
+        if let (Ok(()), Some(w)) = (&sent, &self.warm) {
+            w.frame_queued(self.jobs.len());
+        }
+        if let Err(e) = sent {
             let (job, text) = match e {
                 TrySendError::Full(job) => (job, "worker queue full"),
                 TrySendError::Disconnected(job) => (job, "the workers are gone"),
