@@ -77,6 +77,16 @@ pub struct SynthLoopArgs {
     /// changes every frame).
     #[arg(long)]
     pub still: bool,
+    /// Hands in view: 1, or 2 (the subject's right and left hands, apart, near each other and
+    /// one partly in front of the other in turn).
+    #[arg(long, default_value_t = 1)]
+    pub hands: usize,
+    /// With one hand: a left hand (the mirror image of the subject's right) instead.
+    #[arg(long)]
+    pub left: bool,
+    /// Key poses alternate an open hand and a pinch (thumb tip on index tip).
+    #[arg(long)]
+    pub pinch: bool,
 }
 
 /// How fast to send.

@@ -230,6 +230,47 @@ fn demo_prints_its_summary_and_writes_snapshots() {
 }
 
 #[test]
+fn demo_with_two_hands_tracks_each_with_its_side_and_ends_with_the_hands_line() {
+    let _serial = serial();
+    let dir = tempfile::tempdir().unwrap();
+    // 240 loop frames at 60 per second of motion: the 4 s run goes through all three layouts
+    // (apart, near, one hand in front of the other).
+    let (ok, out, err) = run(&[
+        "demo",
+        "--hands",
+        "2",
+        "--seconds",
+        "4",
+        "--rate",
+        "60",
+        "--loop-frames",
+        "240",
+        "--motion-fps",
+        "60",
+        "--snapshots",
+        "1",
+        "--out",
+        dir.path().to_str().unwrap(),
+        "--model",
+        model().to_str().unwrap(),
+    ]);
+    assert!(ok, "demo failed\nstdout:\n{out}\nstderr:\n{err}");
+    let last = out.lines().last().unwrap_or_default();
+    assert!(last.starts_with("hands: "), "last line: {last}\n{out}");
+    let tracked = number_after(last, "hands: ").expect("hands tracked");
+    let switches = number_after(last, "id switches ").expect("id switches");
+    let correct = number_after(last, "handedness correct ").expect("handedness");
+    let left = number_after(last, "left error ").expect("left error");
+    let right = number_after(last, "right error ").expect("right error");
+    assert_eq!(tracked, 2.0, "{last}");
+    // Handedness wrong would run each hand through the model unmirrored: its error then
+    // comes out near 40 mm (measured with the left hand declared right), not near 13.
+    assert!(correct >= 90.0, "{last}");
+    assert!(left < 25.0 && right < 25.0, "{last}");
+    assert!(switches <= 2.0, "{last}");
+}
+
+#[test]
 fn watch_sees_the_results_of_a_synthetic_camera_with_their_ground_truth_error() {
     let _serial = serial();
     let p = prefix("watch");
@@ -387,5 +428,81 @@ fn bad_arguments_give_clear_errors() {
             err.contains(expected),
             "kinehand {args:?}: expected {expected:?} in:\n{err}"
         );
+    }
+}
+
+/// `cargo test` builds the package's examples next to the test binaries' folder.
+fn example(name: &str) -> std::path::PathBuf {
+    let exe = std::env::current_exe().expect("test binary");
+    let dir = exe
+        .parent()
+        .and_then(|d| d.parent())
+        .expect("target/<profile>");
+    let path = dir.join("examples").join(name);
+    assert!(
+        path.exists(),
+        "{} is not built: `cargo test` builds examples, `cargo test --test live` alone does not",
+        path.display()
+    );
+    path
+}
+
+#[test]
+fn the_ar_pinch_example_sees_each_hand_pinch_against_the_real_service() {
+    let _serial = serial();
+    let p = prefix("pinch");
+    let service = start_service(&p);
+    // Both hands go from open to pinched and back twice per 4 s loop (4 key poses, open and
+    // pinch in turn, 240 frames at 60 per second); the app watches 8 s of it.
+    let mut app = Command::new(example("ar_pinch"));
+    app.arg("9").env("KINEHAND_PREFIX", &p);
+    let app = Proc::spawn("ar_pinch", app);
+    let camera = Proc::spawn(
+        "kinehand camera synth",
+        kinehand(&[
+            "camera",
+            "synth",
+            "--prefix",
+            &p,
+            "--hands",
+            "2",
+            "--pinch",
+            "--key-poses",
+            "4",
+            "--loop-frames",
+            "240",
+            "--motion-fps",
+            "60",
+            "--rate",
+            "60",
+            "--seconds",
+            "8",
+        ]),
+    );
+    let cam = camera.finish(LIMIT);
+    common::live::ok(&cam, "camera synth");
+    let app = app.finish(LIMIT);
+    common::live::ok(&app, "ar_pinch");
+    let (ok, _, err) = stop(service);
+    assert!(ok, "service: {err}");
+    let out = &app.stdout;
+    let last = out.lines().last().unwrap_or_default();
+    let left = number_after(last, "left ").expect("left count");
+    let right = number_after(last, "right ").expect("right count");
+    // 8 s of a loop with two pinches per 4 s: about four per hand (the first and last may
+    // be cut by the start and the end).
+    assert!((2.0..=6.0).contains(&left), "{out}");
+    assert!((2.0..=6.0).contains(&right), "{out}");
+    // Per hand id, events alternate start, end, start…
+    let mut pinched = std::collections::HashMap::new();
+    for line in out.lines() {
+        for (what, is_start) in [("pinch start: hand ", true), ("pinch end: hand ", false)] {
+            if let Some(rest) = line.strip_prefix(what) {
+                let id: u32 = rest.split(' ').next().unwrap().parse().unwrap();
+                let was = pinched.insert(id, is_start).unwrap_or(false);
+                assert_ne!(was, is_start, "two {what:?} in a row for hand {id}:\n{out}");
+                assert!(!rest.contains("(unknown)"), "{line}");
+            }
+        }
     }
 }

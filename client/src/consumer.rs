@@ -3,7 +3,7 @@ use std::time::Duration;
 
 use iceoryx2::port::listener::Listener;
 use iceoryx2::prelude::*;
-use kinehand_proto::{PoseResult, Stats, WireJoints, WIRE_VERSION};
+use kinehand_proto::{PoseResult, Stats, WireJoints, MAX_HANDS, WIRE_VERSION};
 
 use crate::error::{CreateError, ReceiveError, TransportError};
 use crate::smoothing::{OneEuro, PosePredictor};
@@ -40,7 +40,7 @@ impl<T> Next<T> {
 /// [`SynchronousMultiplexing`] — and call [`Consumer::try_next`] / [`Consumer::latest`] when
 /// it fires.
 ///
-/// Results are copied out of shared memory (728 bytes), so nothing is held between calls.
+/// Results are copied out of shared memory (1320 bytes), so nothing is held between calls.
 ///
 /// Losses are never silent (docs/RELIABILITY.md):
 /// - a consumer that falls more than 256 results behind loses the oldest (safe overflow:
@@ -52,6 +52,14 @@ impl<T> Next<T> {
 ///   [`Consumer::frames_lost`] is the latest count.
 ///
 /// [`Consumer::latest`] skips results on purpose; those do not count as missed.
+/// [`Consumer::pose_at`]'s poses: one predictor per hand id.
+#[derive(Debug)]
+struct HandPredictors {
+    hands: [(u32, PosePredictor); MAX_HANDS],
+    /// The first hand of the newest result with a pose.
+    first: Option<u32>,
+}
+
 #[derive(Debug)]
 pub struct Consumer {
     stream: u32,
@@ -61,7 +69,7 @@ pub struct Consumer {
     missed: Cell<u64>,
     frames_lost: Cell<u64>,
     /// Poses for [`Consumer::pose_at`], when enabled.
-    predictor: RefCell<Option<PosePredictor>>,
+    predictor: RefCell<Option<HandPredictors>>,
     _services: (ResultsService, EventService),
     _node: Node<Ipc>,
 }
@@ -144,7 +152,10 @@ impl Consumer {
     /// Keeps the poses of the results taken from now on for [`Consumer::pose_at`], raw
     /// (`None`) or smoothed with a One Euro filter (docs/SMOOTHING.md).
     pub fn enable_pose_at(&mut self, filter: Option<OneEuro>) {
-        *self.predictor.get_mut() = Some(PosePredictor::new(filter));
+        *self.predictor.get_mut() = Some(HandPredictors {
+            hands: std::array::from_fn(|_| (0, PosePredictor::new(filter))),
+            first: None,
+        });
     }
 
     /// The hand's joints (camera mm) at `t_ns` (`CLOCK_MONOTONIC`, e.g. the time the frame
@@ -153,8 +164,20 @@ impl Consumer {
     /// (OpenXR's locate-at-time). `None` before the first pose, and unless
     /// [`Consumer::enable_pose_at`] was called. A result without a pose leaves the last pose
     /// in place; a gap of over 0.5 s starts the poses again.
+    ///
+    /// With two hands: the first hand of the newest result with a pose (the lower id);
+    /// [`Consumer::hand_pose_at`] picks a hand by id.
     pub fn pose_at(&self, t_ns: u64) -> Option<WireJoints> {
-        self.predictor.borrow().as_ref()?.pose_at(t_ns)
+        let first = self.predictor.borrow().as_ref()?.first?;
+        self.hand_pose_at(first, t_ns)
+    }
+
+    /// [`Consumer::pose_at`] of the hand with id `hand_id` (each hand has its own poses and
+    /// filter); `None` for a hand not among the last results' hands.
+    pub fn hand_pose_at(&self, hand_id: u32, t_ns: u64) -> Option<WireJoints> {
+        let p = self.predictor.borrow();
+        let (_, predictor) = p.as_ref()?.hands.iter().find(|(id, _)| *id == hand_id)?;
+        predictor.pose_at(t_ns)
     }
 
     /// Counts `r` (missed results, frames lost) and checks its wire version.
@@ -173,8 +196,26 @@ impl Consumer {
                 expected: WIRE_VERSION,
             });
         }
-        if let (Some(p), Some(joints)) = (self.predictor.borrow_mut().as_mut(), r.pose()) {
-            p.push(r.capture_ns, joints);
+        if let (Some(p), true) = (self.predictor.borrow_mut().as_mut(), r.pose().is_some()) {
+            p.first = Some(r.hand_id);
+            let ids: Vec<u32> = r.hands().map(|h| h.hand_id).collect();
+            for h in r.hands() {
+                // The hand's own predictor, else one of a hand this result does not have,
+                // started again (ids start at 1, so the unused slots' 0 is free).
+                let slot = p
+                    .hands
+                    .iter()
+                    .position(|(id, _)| *id == h.hand_id)
+                    .or_else(|| p.hands.iter().position(|(id, _)| !ids.contains(id)));
+                if let Some(k) = slot {
+                    let (id, predictor) = &mut p.hands[k];
+                    if *id != h.hand_id {
+                        *id = h.hand_id;
+                        predictor.reset();
+                    }
+                    predictor.push(r.capture_ns, h.joints);
+                }
+            }
         }
         Ok(r)
     }

@@ -134,7 +134,8 @@ pub mod prelude {
         Consumer, Decode, Error, FrameLoan, Intrinsics, Next, Outcome, Producer, StatsConsumer,
     };
     pub use kinehand_proto::{
-        monotonic_ns, unique_prefix, BadFrameReason, FrameHeader, GroundTruth, HandHint, Hint,
-        PoseResult, Reason, Stats, Status, DEFAULT_PREFIX, JOINT_NAMES, NUM_JOINTS, WIRE_VERSION,
+        monotonic_ns, unique_prefix, BadFrameReason, FrameHeader, GroundTruth, HandHint, HandPose,
+        HandView, Handedness, HandednessSource, Hint, PoseResult, Reason, Stats, Status,
+        DEFAULT_PREFIX, JOINT_NAMES, MAX_HANDS, NUM_JOINTS, WIRE_VERSION,
     };
 }

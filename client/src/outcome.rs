@@ -1,7 +1,9 @@
 //! A result decoded for an application: what became of the frame, as an enum, instead of the
 //! wire's status, reason code and flags.
 
-use kinehand_proto::{PoseResult, Reason, Status, WireJoints, NUM_PARAMS};
+use kinehand_proto::{
+    Handedness, HandednessSource, PoseResult, Reason, Status, WireJoints, NUM_PARAMS,
+};
 
 /// Why a frame got no pose: the service's reason code and its text.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -33,9 +35,15 @@ pub struct Pose<'a> {
     /// How well the pose agrees with the depth, in [0, 1]: it ranks frames, it is not a
     /// probability ([`PoseResult::confidence`]).
     pub confidence: f32,
+    /// The hand's id on its stream (stable while tracked, docs/DESIGN.md §5).
+    pub hand_id: u32,
+    /// Left or right, and where that came from (config, hint, estimated).
+    pub handedness: Handedness,
+    pub handedness_source: HandednessSource,
 }
 
-/// What became of a frame ([`Decode::outcome`]).
+/// What became of a frame ([`Decode::outcome`]). [`Outcome::Pose`] holds the frame's first
+/// hand; [`Decode::poses`] gives every hand of the frame.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Outcome<'a> {
     /// A hand and its pose.
@@ -84,6 +92,8 @@ impl Outcome<'_> {
 pub trait Decode {
     /// What became of the frame.
     fn outcome(&self) -> Outcome<'_>;
+    /// Every hand's pose (none unless the frame's outcome is a pose), in hand-id order.
+    fn poses(&self) -> impl Iterator<Item = Pose<'_>>;
 }
 
 impl Decode for PoseResult {
@@ -96,11 +106,13 @@ impl Decode for PoseResult {
             // An ok result that carries no pose breaks the wire's contract; it is reported,
             // not trusted.
             Status::OK => match self.pose() {
-                Some(joints) => Outcome::Pose(Pose {
-                    joints,
-                    params: self.params(),
-                    confidence: self.confidence,
-                }),
+                Some(_) => match self.poses().next() {
+                    Some(p) => Outcome::Pose(p),
+                    None => Outcome::Unknown {
+                        status: self.status,
+                        why,
+                    },
+                },
                 None => Outcome::Unknown {
                     status: self.status,
                     why,
@@ -112,6 +124,17 @@ impl Decode for PoseResult {
             Status::MODEL_ERROR => Outcome::ModelError(why),
             status => Outcome::Unknown { status, why },
         }
+    }
+
+    fn poses(&self) -> impl Iterator<Item = Pose<'_>> {
+        self.hands().map(|h| Pose {
+            joints: h.joints,
+            params: h.params,
+            confidence: h.confidence,
+            hand_id: h.hand_id,
+            handedness: h.handedness,
+            handedness_source: h.handedness_source,
+        })
     }
 }
 
@@ -183,6 +206,38 @@ mod tests {
             .to_string(),
             format!("{}: hint outside the image", Reason::BAD_HINT.name())
         );
+    }
+
+    #[test]
+    fn every_hand_decodes_with_its_id_and_side() {
+        let mut r = with_pose(1);
+        r.hand_id = 3;
+        r.handedness = Handedness::RIGHT;
+        r.hands = 2;
+        r.second.has_pose = 1;
+        r.second.hand_id = 5;
+        r.second.handedness = Handedness::LEFT;
+        r.second.handedness_source = HandednessSource::HINT;
+        r.second.joints[3] = [-1.0, 2.0, 3.0];
+        let poses: Vec<Pose> = r.poses().collect();
+        assert_eq!(poses.len(), 2);
+        assert_eq!(
+            (poses[0].hand_id, poses[0].handedness),
+            (3, Handedness::RIGHT)
+        );
+        assert_eq!(
+            (
+                poses[1].hand_id,
+                poses[1].handedness,
+                poses[1].handedness_source
+            ),
+            (5, Handedness::LEFT, HandednessSource::HINT)
+        );
+        assert_eq!(poses[1].joints[3], [-1.0, 2.0, 3.0]);
+        assert_eq!(poses[1].params, None, "the second hand's has_params is 0");
+        assert_eq!(r.outcome().pose().map(|p| p.hand_id), Some(3));
+        r.set_status(Status::LATE, Reason::OVER_BUDGET, "late");
+        assert_eq!(r.poses().count(), 0);
     }
 
     #[test]

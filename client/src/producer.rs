@@ -6,8 +6,8 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample_mut::SampleMut;
 use kinehand_proto::{
-    monotonic_ns, FrameHeader, GroundTruth, HandHint, PoseResult, WireJoints, MAX_HEIGHT,
-    MAX_PIXELS, MAX_WIDTH,
+    monotonic_ns, FrameHeader, GroundTruth, HandHint, Handedness, PoseResult, WireJoints,
+    MAX_HEIGHT, MAX_PIXELS, MAX_WIDTH,
 };
 
 use crate::error::{transport, CreateError, FrameSizeError, SendError};
@@ -168,6 +168,20 @@ impl FrameLoan {
     /// the result then carries its error against them ([`PoseResult::gt_error`]).
     pub fn set_ground_truth(&mut self, joints: &WireJoints) -> &mut Self {
         self.sample.user_header_mut().ground_truth = GroundTruth::new(*joints);
+        self
+    }
+
+    /// Ground truth of the hand of `side` (with two hands in view the service scores that
+    /// hand).
+    pub fn set_ground_truth_of(&mut self, joints: &WireJoints, side: Handedness) -> &mut Self {
+        self.sample.user_header_mut().ground_truth = GroundTruth::of_hand(*joints, side);
+        self
+    }
+
+    /// Which hand the frame shows (its only hand, or the hinted one), when the application
+    /// knows: the service then neither asks the stream's configuration nor estimates it.
+    pub fn set_handedness(&mut self, side: Handedness) -> &mut Self {
+        self.sample.user_header_mut().handedness = side;
         self
     }
 

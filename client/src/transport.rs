@@ -26,7 +26,7 @@
 //!   producer's shared memory holds `4 × (40 + 8) + loans` frames (≈ 120 MB at 640×480), so
 //!   the subscriber count stays small: the service, a watcher, a recorder, one spare.
 //!   Two publishers allow a restarted producer while the dead one awaits clean-up.
-//! - *Results*: small (728 bytes), so a deep buffer is cheap: a consumer may look away for
+//! - *Results*: small (1320 bytes), so a deep buffer is cheap: a consumer may look away for
 //!   256 frames (≈ 0.3 s at 800 FPS) without losing one. Sixteen subscribers per stream:
 //!   consumers, and one per producer, which watches for the answers to its own frames (see
 //!   [`Producer`](crate::Producer), "Leaving without losing frames").

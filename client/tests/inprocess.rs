@@ -356,6 +356,56 @@ fn pose_at_follows_the_results_taken() {
 }
 
 #[test]
+fn pose_at_keeps_each_hand_apart_by_its_id() {
+    let prefix = unique_prefix("pose-at-hands");
+    let node = transport::node("test").expect("node");
+    let sender = ResultSender::new(&node, &prefix, 0).expect("sender");
+    let mut consumer = Consumer::new(&prefix, 0).expect("consumer");
+    consumer.enable_pose_at(None);
+    let ms = 1_000_000u64;
+    // Hands 4 (x 10, 20) and 9 (x -10, -30); the third result has hand 9 first and alone.
+    let two = |seq: u64, t: u64, a: f32, b: f32| {
+        let mut r = PoseResult {
+            sequence: seq,
+            answer_index: seq,
+            capture_ns: t * ms,
+            has_pose: 1,
+            hands: 2,
+            hand_id: 4,
+            joints: [[a, 0.0, 500.0]; NUM_JOINTS],
+            ..PoseResult::default()
+        };
+        r.second.hand_id = 9;
+        r.second.has_pose = 1;
+        r.second.joints = [[b, 0.0, 500.0]; NUM_JOINTS];
+        r
+    };
+    sender.send(&two(0, 100, 10.0, -10.0)).expect("send");
+    sender.send(&two(1, 110, 20.0, -30.0)).expect("send");
+    let mut alone = two(2, 120, -50.0, 0.0);
+    (alone.hands, alone.hand_id) = (1, 9);
+    sender.send(&alone).expect("send");
+    while consumer
+        .next(Duration::from_millis(100))
+        .expect("next")
+        .result()
+        .is_some()
+    {}
+    assert_eq!(
+        consumer.hand_pose_at(4, 105 * ms).map(|j| j[0][0]),
+        Some(15.0)
+    );
+    // Hand 9: -10, -30, then -50 at 120 ms; halfway between the last two is -40.
+    assert_eq!(
+        consumer.hand_pose_at(9, 115 * ms).map(|j| j[0][0]),
+        Some(-40.0)
+    );
+    assert_eq!(consumer.hand_pose_at(7, 115 * ms), None, "no such hand");
+    // pose_at follows the newest result's first hand: 9 now.
+    assert_eq!(consumer.pose_at(115 * ms).map(|j| j[0][0]), Some(-40.0));
+}
+
+#[test]
 fn stats_reach_a_watcher() {
     let prefix = unique_prefix("stats");
     let node = transport::node("test").expect("node");

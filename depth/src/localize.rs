@@ -87,6 +87,26 @@ pub struct Localizer {
     /// The region being flooded and the largest one so far (swapped, never reallocated).
     points: Vec<Vector3<f64>>,
     best: Vec<Vector3<f64>>,
+    /// [`Localizer::automatic_beside`]: 1 for the pixels of the hands already found.
+    taken: Vec<u8>,
+}
+
+/// The measured pixel at a joint's projection when it lies within 60 mm in front of to 20 mm
+/// behind the joint (a joint sits behind the hand's surface), as an index.
+fn seed_pixel(frame: &DepthFrame, j: &Vector3<f64>) -> Option<usize> {
+    if !(j.iter().all(|v| v.is_finite()) && j.z > 1.0) {
+        return None;
+    }
+    let (w, h) = (frame.width(), frame.height());
+    let q = frame.intrinsics.xyz_to_uvd(j);
+    let (u, v) = (q.x.round(), q.y.round());
+    if u < 0.0 || v < 0.0 || u >= w as f64 || v >= h as f64 {
+        return None;
+    }
+    let i = v as usize * w + u as usize;
+    let p = *frame.pixels.get(i)?;
+    let d = f64::from(p) * frame.depth_unit_mm;
+    (p != 0 && d >= j.z - 60.0 && d <= j.z + 20.0).then_some(i)
 }
 
 /// The frame's width and height; an empty image is an error (clamping into it would panic).
@@ -195,6 +215,10 @@ impl Localizer {
         // Clusters: runs of measured values with no gap wider than `gap` between neighbours.
         // Each is (count, sum of raw values, lowest, highest).
         let mut best: Option<(u64, u64)> = None;
+        // With the joints' depths: the substantial cluster whose mean lies nearest theirs (a
+        // hand in front of the tracked one, bigger in the box, must not take its place).
+        let mut nearest: Option<(f64, u64, u64)> = None;
+        let mid = depth_range.map(|(zmin, zmax)| 0.5 * (zmin + zmax));
         let mut cluster = (0u64, 0u64, rmin, rmin);
         let mut prev = rmin;
         for r in rmin..=rmax + 1 {
@@ -219,6 +243,16 @@ impl Localizer {
                 if better {
                     best = Some((size, sum));
                 }
+                if let (Some(mid), true) = (mid, size > 0 && size * 10 >= total) {
+                    let mean = sum as f64 / size as f64 * unit;
+                    let off = (mean - mid).abs();
+                    if hi_mm >= mid - 2.0 * gap - 60.0
+                        && lo_mm <= mid + 2.0 * gap + 60.0
+                        && nearest.is_none_or(|(o, _, _)| off < o)
+                    {
+                        nearest = Some((off, size, sum));
+                    }
+                }
                 cluster = (0, 0, r, r);
             }
             if !end {
@@ -230,23 +264,139 @@ impl Localizer {
         }
         self.histogram[rmin..=rmax].fill(0);
         // No cluster qualified: the mean of everything in the box.
-        let (n, sum) = best.unwrap_or((total, all_sum));
+        let (n, sum) = nearest
+            .map(|(_, n, sum)| (n, sum))
+            .or(best)
+            .unwrap_or((total, all_sum));
         let depth = sum as f64 / n as f64 * unit;
         let (uc, vc) = (0.5 * (b.u0 + b.u1), 0.5 * (b.v0 + b.v1));
         Ok(frame.intrinsics.uvd_to_xyz(uc, vc, depth))
     }
 
+    /// The share of the last automatic search's region (its points in the depth band around
+    /// the nearest object) that lies further than twice the hand radius from `centre`: near 0
+    /// for a hand on its own, near 1 for a wall or a body (what a search for another hand must
+    /// not take for one).
+    pub fn spread_beyond_hand(&self, centre: &Vector3<f64>) -> f64 {
+        if self.best.is_empty() {
+            return 1.0;
+        }
+        let r2 = (2.0 * self.config.hand_radius_mm).powi(2);
+        let far = self
+            .best
+            .iter()
+            .filter(|p| (*p - centre).norm_squared() > r2)
+            .count();
+        far as f64 / self.best.len() as f64
+    }
+
     /// Automatic: the hand as the closest object.
     pub fn automatic(&mut self, frame: &DepthFrame) -> Result<Vector3<f64>> {
+        self.automatic_masked(frame, None)
+    }
+
+    /// Automatic, beside the hands already found: every pixel connected to one of `hands`
+    /// (each the joints of a hand, camera mm) is left out, then the nearest object of the
+    /// rest is taken. Connected: 4-neighbours whose depths differ by at most `step_mm`, grown
+    /// from the measured pixels at the joints' projections that lie within 60 mm in front of
+    /// to 20 mm behind the joint, so a hand's forearm and the body it joins go with it, and
+    /// another hand apart from it, or in front of or behind it by more than a step, stays.
+    pub fn automatic_beside(
+        &mut self,
+        frame: &DepthFrame,
+        hands: &[&[Vector3<f64>]],
+        step_mm: f64,
+    ) -> Result<Vector3<f64>> {
+        self.mark_connected(frame, hands, step_mm)?;
+        let taken = std::mem::take(&mut self.taken);
+        let found = self.automatic_masked(frame, Some(&taken));
+        self.taken = taken;
+        found
+    }
+
+    /// Marks the pixels connected to `hands` as [`Localizer::automatic_beside`] describes;
+    /// [`Localizer::marked`] reads them.
+    pub fn mark_connected(
+        &mut self,
+        frame: &DepthFrame,
+        hands: &[&[Vector3<f64>]],
+        step_mm: f64,
+    ) -> Result<()> {
         let (w, h) = image_size(frame)?;
         let unit = frame.depth_unit_mm;
+        let mut taken = std::mem::take(&mut self.taken);
+        taken.clear();
+        taken.resize(w * h, 0);
+        self.stack.clear();
+        for joints in hands {
+            for j in joints.iter() {
+                let Some(i) = seed_pixel(frame, j) else {
+                    continue;
+                };
+                if taken[i] == 0 {
+                    taken[i] = 1;
+                    self.stack.push(i as u32);
+                }
+            }
+        }
+        while let Some(i) = self.stack.pop() {
+            let i = i as usize;
+            let (u, v) = (i % w, i / w);
+            let d = f64::from(frame.pixels[i]) * unit;
+            let mut visit = |j: usize| {
+                let p = frame.pixels[j];
+                if taken[j] == 0 && p != 0 && (f64::from(p) * unit - d).abs() <= step_mm {
+                    taken[j] = 1;
+                    self.stack.push(j as u32);
+                }
+            };
+            if u > 0 {
+                visit(i - 1);
+            }
+            if u + 1 < w {
+                visit(i + 1);
+            }
+            if v > 0 {
+                visit(i - w);
+            }
+            if v + 1 < h {
+                visit(i + w);
+            }
+        }
+        self.taken = taken;
+        Ok(())
+    }
+
+    /// The mask of the last [`Localizer::mark_connected`]: 1 for a marked pixel.
+    pub fn marked(&self) -> &[u8] {
+        &self.taken
+    }
+
+    /// Whether any of `joints` seeds a pixel the last [`Localizer::mark_connected`] marked
+    /// (the hands marked and these joints' hand are one region: they touch).
+    pub fn marked_reaches(&self, frame: &DepthFrame, joints: &[Vector3<f64>]) -> bool {
+        joints
+            .iter()
+            .filter_map(|j| seed_pixel(frame, j))
+            .any(|i| self.taken.get(i).is_some_and(|&m| m != 0))
+    }
+
+    /// Automatic, with the pixels where `skip` is non-zero left out.
+    fn automatic_masked(
+        &mut self,
+        frame: &DepthFrame,
+        skip: Option<&[u8]>,
+    ) -> Result<Vector3<f64>> {
+        let (w, h) = image_size(frame)?;
+        let unit = frame.depth_unit_mm;
+        let out = |i: usize, _p: u16| skip.is_some_and(|m| m[i] != 0);
         // The nearest depth with support: the smallest raw value d with `min_support_px`
         // pixels in [d, d + 10 mm], from a histogram of the raw values (no sort).
         // The histogram is all zero between calls (each user clears what it filled).
         self.histogram.resize(1 << 16, 0);
         let mut valid = 0usize;
-        for &p in &frame.pixels {
-            if p != 0 {
+        for (i, &p) in frame.pixels.iter().enumerate() {
+            if p != 0 && !out(i, p) {
                 self.histogram[p as usize] += 1;
                 valid += 1;
             }
@@ -294,7 +444,7 @@ impl Localizer {
         self.mask.resize(w * h, 0);
         self.seeds.clear();
         for (i, &p) in frame.pixels.iter().enumerate() {
-            if p != 0 {
+            if p != 0 && !out(i, p) {
                 let d = f64::from(p) * unit;
                 if d >= near && d <= far {
                     self.mask[i] = 1;
@@ -396,6 +546,21 @@ mod tests {
             }
         }
         f
+    }
+
+    #[test]
+    fn a_wall_spreads_beyond_a_hand_and_a_hand_does_not() {
+        let mut wall = DepthFrame::empty(Intrinsics::ICVL, 1.0);
+        wall.pixels.fill(800);
+        let mut loc = Localizer::new(LocalizeConfig::default());
+        let c = loc.automatic(&wall).unwrap();
+        assert!(
+            loc.spread_beyond_hand(&c) > 0.5,
+            "{}",
+            loc.spread_beyond_hand(&c)
+        );
+        let c = loc.automatic(&hand_and_wall()).unwrap();
+        assert_eq!(loc.spread_beyond_hand(&c), 0.0);
     }
 
     #[test]
@@ -551,5 +716,54 @@ mod tests {
             assert_eq!(loc.automatic(&f).unwrap(), first);
             assert_eq!(buffers(&loc), warm, "a buffer grew or was replaced");
         }
+    }
+
+    #[test]
+    fn a_search_beside_a_hand_skips_it_and_what_joins_it_but_finds_another() {
+        // A near "hand" at 500 mm with an "arm" sloping away to 560 mm below it, and another
+        // hand at 600 mm on the right; a wall at 1000 mm behind everything.
+        let mut f = DepthFrame::empty(Intrinsics::ICVL, 1.0);
+        f.pixels.fill(1000);
+        for v in 60..100 {
+            for u in 40..80 {
+                f.pixels[v * 320 + u] = 500;
+            }
+        }
+        for v in 100..220 {
+            for u in 50..70 {
+                f.pixels[v * 320 + u] = 500 + ((v - 100) / 2) as u16;
+            }
+        }
+        for v in 100..140 {
+            for u in 220..260 {
+                f.pixels[v * 320 + u] = 600;
+            }
+        }
+        let mut loc = Localizer::new(LocalizeConfig::default());
+        let near = loc.automatic(&f).unwrap();
+        assert!((near.z - 500.0).abs() < 30.0, "{near:?}");
+        // The tracked hand: a few "joints" on the near square, 10 mm behind its surface.
+        let k = f.intrinsics;
+        let joints: Vec<Vector3<f64>> = [(50.0, 70.0), (70.0, 90.0), (60.0, 80.0)]
+            .iter()
+            .map(|&(u, v)| k.uvd_to_xyz(u, v, 510.0))
+            .collect();
+        let other = loc.automatic_beside(&f, &[&joints], 15.0).unwrap();
+        assert!(
+            (other.z - 600.0).abs() < 1e-9,
+            "the arm went with the hand: {other:?}"
+        );
+        let c = k.xyz_to_uvd(&other);
+        assert!((c.x - 239.5).abs() < 0.6, "{c:?}");
+        assert_eq!(loc.spread_beyond_hand(&other), 0.0, "a hand-sized region");
+        // Both hands taken: the wall is what is left, and it spreads far beyond a hand.
+        let right: Vec<Vector3<f64>> = vec![k.uvd_to_xyz(240.0, 120.0, 610.0)];
+        let wall = loc.automatic_beside(&f, &[&joints, &right], 15.0).unwrap();
+        assert!((wall.z - 1000.0).abs() < 1.0, "{wall:?}");
+        assert!(loc.spread_beyond_hand(&wall) > 0.5);
+        // Joints that land on no measured pixel take nothing: the near hand again.
+        let nowhere = vec![k.uvd_to_xyz(300.0, 10.0, 300.0)];
+        let again = loc.automatic_beside(&f, &[&nowhere], 15.0).unwrap();
+        assert_eq!(again, near);
     }
 }

@@ -42,6 +42,46 @@ impl HintKind {
     pub const BOX: HintKind = HintKind(2);
 }
 
+/// Which hand: a `u32` newtype (unknown values from newer peers are data, rejected by
+/// [`FrameHeader::validate`]). The hand model is a right hand; a left hand is its mirror
+/// image through the camera's x (docs/DESIGN.md §5, "Two hands").
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, ZeroCopySend)]
+#[type_name("kinehand::Handedness")]
+pub struct Handedness(pub u32);
+
+impl Handedness {
+    /// Not known (not given, or not estimated yet).
+    pub const UNKNOWN: Handedness = Handedness(0);
+    /// The user's left hand.
+    pub const LEFT: Handedness = Handedness(1);
+    /// The user's right hand.
+    pub const RIGHT: Handedness = Handedness(2);
+
+    /// A value this version knows.
+    pub fn is_known_value(self) -> bool {
+        self.0 <= 2
+    }
+
+    /// The other hand (unknown stays unknown).
+    pub fn other(self) -> Handedness {
+        match self {
+            Handedness::LEFT => Handedness::RIGHT,
+            Handedness::RIGHT => Handedness::LEFT,
+            h => h,
+        }
+    }
+
+    /// "left", "right" or "unknown".
+    pub fn name(self) -> &'static str {
+        match self {
+            Handedness::LEFT => "left",
+            Handedness::RIGHT => "right",
+            _ => "unknown",
+        }
+    }
+}
+
 /// Where the producer believes the hand is (DESIGN.md §3 step 1), tagged by [`HintKind`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
@@ -142,8 +182,9 @@ impl HandHint {
 pub struct GroundTruth {
     /// 1 when `joints` holds ground truth, 0 when not; other values are malformed.
     pub present: u32,
-    /// Written as 0; keeps `joints` free of implicit padding rules.
-    pub reserved: u32,
+    /// Which hand `joints` label ([`Handedness::UNKNOWN`]: the frame's only hand, or its
+    /// first). With two hands in a frame the service scores the hand of this side.
+    pub handedness: Handedness,
     /// The 21 joints in camera mm, HANDS 2017 order (DESIGN.md §1).
     pub joints: WireJoints,
 }
@@ -153,8 +194,16 @@ impl GroundTruth {
     pub fn new(joints: WireJoints) -> Self {
         Self {
             present: 1,
-            reserved: 0,
+            handedness: Handedness::UNKNOWN,
             joints,
+        }
+    }
+
+    /// Ground truth of the hand of `side`.
+    pub fn of_hand(joints: WireJoints, side: Handedness) -> Self {
+        Self {
+            handedness: side,
+            ..Self::new(joints)
         }
     }
 
@@ -196,8 +245,10 @@ pub struct FrameHeader {
     pub cy: f64,
     /// Millimetres per depth unit (1.0 for NYU, ICVL, BigHand).
     pub depth_unit_mm: f32,
-    /// Written as 0.
-    pub reserved: u32,
+    /// The producer's word on which hand the frame shows (the hinted hand, or the frame's
+    /// only hand); [`Handedness::UNKNOWN`] leaves it to the stream's configuration or the
+    /// service's estimate (docs/DESIGN.md §5, "Two hands").
+    pub handedness: Handedness,
     /// Optional hand hint.
     pub hint: HandHint,
     /// Optional ground truth.
@@ -221,7 +272,7 @@ impl Default for FrameHeader {
             cx: 0.0,
             cy: 0.0,
             depth_unit_mm: 1.0,
-            reserved: 0,
+            handedness: Handedness::UNKNOWN,
             hint: HandHint::none(),
             ground_truth: GroundTruth::default(),
         }
@@ -289,6 +340,12 @@ pub enum BadFrameReason {
         /// The hint kind found.
         kind: u32,
     },
+    /// A handedness value this version does not know (frame or ground truth).
+    #[error("bad handedness {value}")]
+    BadHandedness {
+        /// The value found.
+        value: u32,
+    },
     /// Ground-truth flag not 0/1, or non-finite joints.
     #[error("bad ground truth (flag {present})")]
     BadGroundTruth {
@@ -317,7 +374,9 @@ impl BadFrameReason {
             BadFrameReason::LengthMismatch { .. } => Reason::LENGTH_MISMATCH,
             BadFrameReason::BadIntrinsics { .. } => Reason::BAD_INTRINSICS,
             BadFrameReason::BadDepthUnit { .. } => Reason::BAD_DEPTH_UNIT,
-            BadFrameReason::BadHint { .. } => Reason::BAD_HINT,
+            BadFrameReason::BadHint { .. } | BadFrameReason::BadHandedness { .. } => {
+                Reason::BAD_HINT
+            }
             BadFrameReason::BadGroundTruth { .. } => Reason::BAD_GROUND_TRUTH,
             BadFrameReason::AllZeroDepth => Reason::ALL_ZERO_DEPTH,
             BadFrameReason::CaptureInFuture { .. } => Reason::CAPTURE_IN_FUTURE,
@@ -341,7 +400,7 @@ impl FrameHeader {
 
     /// Checks the header against a payload of `pixels_len` pixels, in this order: wire
     /// version (nothing else means anything if it is wrong), zero size, too large, length,
-    /// intrinsics, depth unit, hint, ground truth. The pixels themselves are checked by
+    /// intrinsics, depth unit, hint, handedness, ground truth. The pixels themselves are checked by
     /// [`FrameHeader::check_depth`]; [`FrameHeader::validate_frame`] does both.
     pub fn validate(&self, pixels_len: usize) -> Result<(), BadFrameReason> {
         if self.wire_version != WIRE_VERSION {
@@ -384,6 +443,11 @@ impl FrameHeader {
                 return Err(BadFrameReason::BadHint {
                     kind: self.hint.kind.0,
                 });
+            }
+        }
+        for side in [self.handedness, self.ground_truth.handedness] {
+            if !side.is_known_value() {
+                return Err(BadFrameReason::BadHandedness { value: side.0 });
             }
         }
         let gt = &self.ground_truth;

@@ -3,7 +3,8 @@
 //!
 //! - [`FrameHeader`]: the iceoryx2 *user header* of a frame sample whose payload is the `[u16]`
 //!   depth pixels, row-major, `width × height` of them.
-//! - [`PoseResult`]: the fixed-size payload of a result sample; one per frame, same sequence.
+//! - [`PoseResult`]: the fixed-size payload of a result sample; one per frame, same sequence,
+//!   with every hand of the frame (up to [`MAX_HANDS`]).
 //! - [`Stats`]: the service's counters and latency percentiles, published once a second.
 //! - Service names per stream ([`frames_service`], [`results_service`], [`stats_service`]).
 //!
@@ -52,12 +53,14 @@ mod status;
 mod time;
 
 pub use frame::{
-    BadFrameReason, FrameHeader, GroundTruth, HandHint, Hint, HintKind, DEPTH_UNIT_MM_RANGE,
-    FOCAL_PX_RANGE, FUTURE_CAPTURE_TOLERANCE_NS, HINT_DEPTH_MM_RANGE, MAX_HEIGHT, MAX_PIXELS,
-    MAX_PRINCIPAL_PX, MAX_WIDTH,
+    BadFrameReason, FrameHeader, GroundTruth, HandHint, Handedness, Hint, HintKind,
+    DEPTH_UNIT_MM_RANGE, FOCAL_PX_RANGE, FUTURE_CAPTURE_TOLERANCE_NS, HINT_DEPTH_MM_RANGE,
+    MAX_HEIGHT, MAX_PIXELS, MAX_PRINCIPAL_PX, MAX_WIDTH,
 };
 pub use names::{frames_service, results_service, stats_service, unique_prefix, DEFAULT_PREFIX};
-pub use result::{PoseResult, StageTimings, REASON_TEXT_LEN};
+pub use result::{
+    HandPose, HandView, HandednessSource, PoseResult, StageTimings, MAX_HANDS, REASON_TEXT_LEN,
+};
 pub use stats::{
     LatencySummary, StageLatencies, Stats, StreamCounters, STATS_STATUS_SLOTS, STATS_STREAM_SLOTS,
 };
@@ -69,8 +72,10 @@ pub use time::monotonic_ns;
 /// [`PoseResult::has_gt_error`] / [`PoseResult::gt_error_mm`]; version 3 added the loss
 /// counters ([`PoseResult::answer_index`], [`PoseResult::frames_lost`], [`Stats::per_stream`],
 /// [`Stats::publish_errors`]); version 4 added [`PoseResult::confidence`]; version 5
-/// [`PoseResult::has_params`] (where 4 had a reserved zero).
-pub const WIRE_VERSION: u32 = 5;
+/// [`PoseResult::has_params`] (where 4 had a reserved zero); version 6 two hands: the hand's
+/// id and [`Handedness`] in [`PoseResult`], [`PoseResult::second`], and the handedness of a
+/// frame and of its ground truth (where 5 had reserved zeros).
+pub const WIRE_VERSION: u32 = 6;
 
 /// Number of hand joints (HANDS 2017 order, [`JOINT_NAMES`]).
 pub const NUM_JOINTS: usize = 21;

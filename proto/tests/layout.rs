@@ -27,7 +27,8 @@ macro_rules! pin {
 
 #[test]
 fn wire_version_is_pinned() {
-    assert_eq!(WIRE_VERSION, 5);
+    assert_eq!(WIRE_VERSION, 6);
+    assert_eq!(MAX_HANDS, 2);
     assert_eq!(NUM_JOINTS, 21);
     assert_eq!(NUM_PARAMS, 61);
     assert_eq!(REASON_TEXT_LEN, 64);
@@ -44,6 +45,25 @@ fn newtypes_are_u32() {
     pin!(Status, size 4, align 4, [0: u32 => 0]);
     pin!(Reason, size 4, align 4, [0: u32 => 0]);
     pin!(HintKind, size 4, align 4, [0: u32 => 0]);
+    pin!(Handedness, size 4, align 4, [0: u32 => 0]);
+    pin!(HandednessSource, size 4, align 4, [0: u32 => 0]);
+    assert_eq!(
+        [
+            Handedness::UNKNOWN.0,
+            Handedness::LEFT.0,
+            Handedness::RIGHT.0
+        ],
+        [0, 1, 2]
+    );
+    assert_eq!(
+        [
+            HandednessSource::NONE.0,
+            HandednessSource::CONFIG.0,
+            HandednessSource::HINT.0,
+            HandednessSource::ESTIMATED.0
+        ],
+        [0, 1, 2, 3]
+    );
 }
 
 #[test]
@@ -58,7 +78,7 @@ fn hand_hint_layout() {
 fn ground_truth_layout() {
     pin!(GroundTruth, size 260, align 4, [
         present: u32 => 0,
-        reserved: u32 => 4,
+        handedness: Handedness => 4,
         joints: [[f32; 3]; 21] => 8,
     ]);
 }
@@ -78,7 +98,7 @@ fn frame_header_layout() {
         cx: f64 => 56,
         cy: f64 => 64,
         depth_unit_mm: f32 => 72,
-        reserved: u32 => 76,
+        handedness: Handedness => 76,
         hint: HandHint => 80,
         ground_truth: GroundTruth => 100,
     ]);
@@ -97,7 +117,7 @@ fn stage_timings_layout() {
 
 #[test]
 fn pose_result_layout() {
-    pin!(PoseResult, size 728, align 8, [
+    pin!(PoseResult, size 1320, align 8, [
         wire_version: u32 => 0,
         stream: u32 => 4,
         sequence: u64 => 8,
@@ -122,7 +142,36 @@ fn pose_result_layout() {
         gt_error_mm: f32 => 652,
         confidence: f32 => 656,
         has_params: u32 => 660,
-        reason_text: [u8; 64] => 664,
+        hand_id: u32 => 664,
+        handedness: Handedness => 668,
+        handedness_source: HandednessSource => 672,
+        handedness_confidence: f32 => 676,
+        hands: u32 => 680,
+        reserved: u32 => 684,
+        second: HandPose => 688,
+        reason_text: [u8; 64] => 1252,
+        reserved_end: u32 => 1316,
+    ]);
+}
+
+#[test]
+fn hand_pose_layout() {
+    pin!(HandPose, size 564, align 4, [
+        hand_id: u32 => 0,
+        handedness: Handedness => 4,
+        handedness_source: HandednessSource => 8,
+        handedness_confidence: f32 => 12,
+        has_pose: u32 => 16,
+        has_params: u32 => 20,
+        has_gt_error: u32 => 24,
+        gt_error_mm: f32 => 28,
+        confidence: f32 => 32,
+        alpha_z: f32 => 36,
+        scale: f32 => 40,
+        t: [f32; 3] => 44,
+        com: [f32; 3] => 56,
+        joints: [[f32; 3]; 21] => 68,
+        params: [f32; 61] => 320,
     ]);
 }
 
@@ -189,6 +238,9 @@ fn type_names_are_pinned() {
             <Status as ZeroCopySend>::type_name(),
             <Reason as ZeroCopySend>::type_name(),
             <StreamCounters as ZeroCopySend>::type_name(),
+            <HandPose as ZeroCopySend>::type_name(),
+            <Handedness as ZeroCopySend>::type_name(),
+            <HandednessSource as ZeroCopySend>::type_name(),
         ]
     };
     assert_eq!(
@@ -202,6 +254,9 @@ fn type_names_are_pinned() {
             "kinehand::Status",
             "kinehand::Reason",
             "kinehand::StreamCounters",
+            "kinehand::HandPose",
+            "kinehand::Handedness",
+            "kinehand::HandednessSource",
         ]
     );
 }

@@ -266,6 +266,7 @@ fn every_rejection_text_fits_the_wire_field_uncut() {
         BadFrameReason::BadDepthUnit { value: -f32::MAX },
         BadFrameReason::BadHint { kind: u32::MAX },
         BadFrameReason::BadGroundTruth { present: u32::MAX },
+        BadFrameReason::BadHandedness { value: u32::MAX },
         BadFrameReason::AllZeroDepth,
         BadFrameReason::CaptureInFuture { ahead_us: u64::MAX },
     ];
@@ -406,4 +407,72 @@ fn gt_error_is_the_mean_joint_distance_and_goes_with_the_pose() {
     assert!((e - 1.0).abs() < 1e-5, "{e}");
     r.set_status(Status::LATE, Reason::OVER_BUDGET, "late");
     assert_eq!(r.gt_error(), None, "no pose, no error");
+}
+
+#[test]
+fn an_unknown_handedness_of_the_frame_or_its_ground_truth_is_a_bad_hint() {
+    let mut h = good_header(4, 2);
+    for side in [Handedness::UNKNOWN, Handedness::LEFT, Handedness::RIGHT] {
+        h.handedness = side;
+        h.ground_truth.handedness = side;
+        assert_eq!(h.validate(8), Ok(()));
+    }
+    h.handedness = Handedness(3);
+    assert_eq!(
+        h.validate(8),
+        Err(BadFrameReason::BadHandedness { value: 3 })
+    );
+    assert_eq!(
+        BadFrameReason::BadHandedness { value: 3 }.reason(),
+        Reason::BAD_HINT
+    );
+    h.handedness = Handedness::LEFT;
+    h.ground_truth.handedness = Handedness(7);
+    assert_eq!(h.validate(8).unwrap_err().to_string(), "bad handedness 7");
+}
+
+#[test]
+fn hands_lists_the_first_and_the_second_hand_only_with_a_pose() {
+    let mut r = PoseResult {
+        has_pose: 1,
+        hands: 2,
+        hand_id: 4,
+        handedness: Handedness::RIGHT,
+        handedness_source: HandednessSource::ESTIMATED,
+        handedness_confidence: 0.75,
+        confidence: 0.9,
+        ..PoseResult::default()
+    };
+    r.joints[0] = [1.0, 2.0, 3.0];
+    r.second = HandPose {
+        hand_id: 7,
+        handedness: Handedness::LEFT,
+        has_pose: 1,
+        has_gt_error: 1,
+        gt_error_mm: 5.5,
+        ..HandPose::default()
+    };
+    r.second.joints[0] = [-1.0, 2.0, 3.0];
+    let hands: Vec<HandView> = r.hands().collect();
+    assert_eq!(hands.len(), 2);
+    assert_eq!(
+        (hands[0].hand_id, hands[0].handedness, hands[0].joints[0]),
+        (4, Handedness::RIGHT, [1.0, 2.0, 3.0])
+    );
+    assert_eq!(hands[0].handedness_source.name(), "estimated");
+    assert_eq!(hands[0].params, None, "has_params is 0");
+    assert_eq!(hands[0].gt_error_mm, None);
+    assert_eq!(
+        (hands[1].hand_id, hands[1].joints[0], hands[1].gt_error_mm),
+        (7, [-1.0, 2.0, 3.0], Some(5.5))
+    );
+    assert_eq!(r.hand_of(Handedness::LEFT).map(|h| h.hand_id), Some(7));
+    assert_eq!(r.hand_of(Handedness::UNKNOWN), None);
+    // hands = 1 hides the second; a failed frame has none and clears the second.
+    r.hands = 1;
+    assert_eq!(r.hands().count(), 1);
+    r.hands = 2;
+    r.set_status(Status::LATE, Reason::OVER_BUDGET, "late");
+    assert_eq!(r.hands().count(), 0);
+    assert_eq!((r.hands, r.second), (0, HandPose::default()));
 }

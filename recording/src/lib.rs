@@ -247,7 +247,7 @@ impl RecordingWriter {
 }
 
 /// One message of a recording.
-// A result (728 B) is larger than a frame's header and pixel vector; an entry is made once
+// A result (1320 B) is larger than a frame's header and pixel vector; an entry is made once
 // per message and moved out, so boxing it would only add an allocation per result.
 #[allow(clippy::large_enum_variant)]
 #[derive(Debug, Clone, PartialEq)]

@@ -46,7 +46,7 @@ pub fn frame_layout() -> String {
             "f32",
             "depth_unit_mm",
         ),
-        (offset_of!(FrameHeader, reserved), "u32", "reserved"),
+        (offset_of!(FrameHeader, handedness), "u32", "handedness"),
         (offset_of!(FrameHeader, hint.kind), "u32", "hint.kind"),
         (
             offset_of!(FrameHeader, hint.values),
@@ -59,9 +59,9 @@ pub fn frame_layout() -> String {
             "ground_truth.present",
         ),
         (
-            offset_of!(FrameHeader, ground_truth.reserved),
+            offset_of!(FrameHeader, ground_truth.handedness),
             "u32",
-            "ground_truth.reserved",
+            "ground_truth.handedness",
         ),
         (
             offset_of!(FrameHeader, ground_truth.joints),
@@ -134,6 +134,83 @@ pub fn result_layout() -> String {
         (offset_of!(PoseResult, gt_error_mm), "f32", "gt_error_mm"),
         (offset_of!(PoseResult, confidence), "f32", "confidence"),
         (offset_of!(PoseResult, has_params), "u32", "has_params"),
+        (offset_of!(PoseResult, hand_id), "u32", "hand_id"),
+        (offset_of!(PoseResult, handedness), "u32", "handedness"),
+        (
+            offset_of!(PoseResult, handedness_source),
+            "u32",
+            "handedness_source",
+        ),
+        (
+            offset_of!(PoseResult, handedness_confidence),
+            "f32",
+            "handedness_confidence",
+        ),
+        (offset_of!(PoseResult, hands), "u32", "hands"),
+        (offset_of!(PoseResult, reserved), "u32", "reserved"),
+        (
+            offset_of!(PoseResult, second.hand_id),
+            "u32",
+            "second.hand_id",
+        ),
+        (
+            offset_of!(PoseResult, second.handedness),
+            "u32",
+            "second.handedness",
+        ),
+        (
+            offset_of!(PoseResult, second.handedness_source),
+            "u32",
+            "second.handedness_source",
+        ),
+        (
+            offset_of!(PoseResult, second.handedness_confidence),
+            "f32",
+            "second.handedness_confidence",
+        ),
+        (
+            offset_of!(PoseResult, second.has_pose),
+            "u32",
+            "second.has_pose",
+        ),
+        (
+            offset_of!(PoseResult, second.has_params),
+            "u32",
+            "second.has_params",
+        ),
+        (
+            offset_of!(PoseResult, second.has_gt_error),
+            "u32",
+            "second.has_gt_error",
+        ),
+        (
+            offset_of!(PoseResult, second.gt_error_mm),
+            "f32",
+            "second.gt_error_mm",
+        ),
+        (
+            offset_of!(PoseResult, second.confidence),
+            "f32",
+            "second.confidence",
+        ),
+        (
+            offset_of!(PoseResult, second.alpha_z),
+            "f32",
+            "second.alpha_z",
+        ),
+        (offset_of!(PoseResult, second.scale), "f32", "second.scale"),
+        (offset_of!(PoseResult, second.t), "f32[3]", "second.t"),
+        (offset_of!(PoseResult, second.com), "f32[3]", "second.com"),
+        (
+            offset_of!(PoseResult, second.joints),
+            joints.as_str(),
+            "second.joints",
+        ),
+        (
+            offset_of!(PoseResult, second.params),
+            params.as_str(),
+            "second.params",
+        ),
         (
             offset_of!(PoseResult, reason_text),
             text.as_str(),

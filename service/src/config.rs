@@ -11,6 +11,10 @@
 //! latency-budget-ms = 20
 //! newest-first = []       # streams whose older queued frames give way to their newest
 //! smooth = []             # streams whose joints are One Euro filtered (docs/SMOOTHING.md)
+//! max-hands = 2           # hands tracked per stream (1 or 2; docs/DESIGN.md §5, "Two hands")
+//! left-hands = []         # streams that show one hand, a left one (no estimate needed)
+//! right-hands = []        # streams that show one hand, a right one
+//! detect-interval-ms = 200 # while fewer than max-hands are tracked, look for another this often
 //! lock-shape-after = 90   # confident frames of a hand before its shape is locked (0: off;
 //! lock-shape-confidence = 0.5 #                        docs/DESIGN.md §5, "Shape lock-in")
 //! lock-shape-refine = "ik" # or "fkine": how a frame is re-posed with the locked shape
@@ -109,6 +113,16 @@ pub struct Config {
     /// (`kinehand_client::smoothing`, default settings; docs/SMOOTHING.md), in frame order by
     /// capture time. Λ and the error against ground truth stay those of the raw estimate.
     pub smooth: Vec<u32>,
+    /// Hands tracked per stream, 1 or 2 ([`kinehand_proto::MAX_HANDS`]).
+    pub max_hands: usize,
+    /// Streams that show one hand, declared left: every pose is a left hand's (the frame's
+    /// handedness hint is not needed and not estimated).
+    pub left_hands: Vec<u32>,
+    /// Streams that show one hand, declared right.
+    pub right_hands: Vec<u32>,
+    /// While a stream has fewer hands tracked than `max-hands`, a frame looks for another
+    /// hand (a second automatic localization) at most this often, ms; 0: every frame.
+    pub detect_interval_ms: u64,
     /// Confident frames of a hand whose regressed shapes are collected before the hand's
     /// shape is locked to their median (0: no lock-in; at most
     /// [`MAX_LOCK_FRAMES`](crate::shape_lock::MAX_LOCK_FRAMES)); docs/DESIGN.md §5.
@@ -172,6 +186,10 @@ impl Default for Config {
             latency_budget_ms: 20.0,
             newest_first: Vec::new(),
             smooth: Vec::new(),
+            max_hands: 2,
+            left_hands: Vec::new(),
+            right_hands: Vec::new(),
+            detect_interval_ms: 200,
             lock_shape_after: 90,
             lock_shape_confidence: 0.5,
             lock_shape_refine: crate::shape_lock::LockRefine::Ik,
@@ -337,6 +355,18 @@ pub struct Tuning {
     /// error stay raw).
     #[arg(long, value_name = "IDS", value_delimiter = ',')]
     pub smooth: Option<Vec<u32>>,
+    /// Hands tracked per stream (1 or 2).
+    #[arg(long, value_name = "N")]
+    pub max_hands: Option<usize>,
+    /// Streams that show one left hand, comma separated.
+    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    pub left_hands: Option<Vec<u32>>,
+    /// Streams that show one right hand, comma separated.
+    #[arg(long, value_name = "IDS", value_delimiter = ',')]
+    pub right_hands: Option<Vec<u32>>,
+    /// How often a stream with fewer hands than max-hands looks for another, ms.
+    #[arg(long, value_name = "MS")]
+    pub detect_interval_ms: Option<u64>,
     /// Confident frames before a hand's shape is locked in (0: off).
     #[arg(long, value_name = "N")]
     pub lock_shape_after: Option<usize>,
@@ -422,6 +452,21 @@ impl Tuning {
                     .collect::<Vec<_>>()
                     .join(",")
             }),
+        );
+        push("--max-hands", self.max_hands.map(|v| v.to_string()));
+        let ids = |v: &Option<Vec<u32>>| {
+            v.as_ref().map(|ids| {
+                ids.iter()
+                    .map(|i| i.to_string())
+                    .collect::<Vec<_>>()
+                    .join(",")
+            })
+        };
+        push("--left-hands", ids(&self.left_hands));
+        push("--right-hands", ids(&self.right_hands));
+        push(
+            "--detect-interval-ms",
+            self.detect_interval_ms.map(|v| v.to_string()),
         );
         push(
             "--lock-shape-after",
@@ -542,6 +587,10 @@ impl Config {
         set(&mut self.latency_budget_ms, &o.tuning.latency_budget_ms);
         set(&mut self.newest_first, &o.tuning.newest_first);
         set(&mut self.smooth, &o.tuning.smooth);
+        set(&mut self.max_hands, &o.tuning.max_hands);
+        set(&mut self.left_hands, &o.tuning.left_hands);
+        set(&mut self.right_hands, &o.tuning.right_hands);
+        set(&mut self.detect_interval_ms, &o.tuning.detect_interval_ms);
         set(&mut self.lock_shape_after, &o.tuning.lock_shape_after);
         set(
             &mut self.lock_shape_confidence,
@@ -647,6 +696,43 @@ impl Config {
                 "smooth",
                 format!("{:?}", self.smooth),
                 &format!("stream {id} is not served (streams = {s:?})"),
+            );
+        }
+        if !(1..=kinehand_proto::MAX_HANDS).contains(&self.max_hands) {
+            return invalid(
+                "max-hands",
+                self.max_hands.to_string(),
+                &format!("must be 1 to {}", kinehand_proto::MAX_HANDS),
+            );
+        }
+        for (key, ids) in [
+            ("left-hands", &self.left_hands),
+            ("right-hands", &self.right_hands),
+        ] {
+            if let Some(id) = ids.iter().find(|id| !s.contains(id)) {
+                return invalid(
+                    key,
+                    format!("{ids:?}"),
+                    &format!("stream {id} is not served (streams = {s:?})"),
+                );
+            }
+        }
+        if let Some(id) = self
+            .left_hands
+            .iter()
+            .find(|id| self.right_hands.contains(id))
+        {
+            return invalid(
+                "left-hands",
+                format!("{:?}", self.left_hands),
+                &format!("stream {id} is declared both left and right"),
+            );
+        }
+        if self.detect_interval_ms > 60_000 {
+            return invalid(
+                "detect-interval-ms",
+                self.detect_interval_ms.to_string(),
+                "must be at most 60000",
             );
         }
         if self.lock_shape_after > crate::shape_lock::MAX_LOCK_FRAMES {
@@ -974,6 +1060,10 @@ mod tests {
             latency_budget_ms: Some(12.5),
             newest_first: Some(vec![2, 5]),
             smooth: Some(vec![1]),
+            max_hands: Some(1),
+            left_hands: Some(vec![2]),
+            right_hands: Some(vec![1, 5]),
+            detect_interval_ms: Some(50),
             lock_shape_after: Some(30),
             lock_shape_confidence: Some(0.25),
             lock_shape_refine: Some(crate::shape_lock::LockRefine::Ik),
@@ -1002,5 +1092,55 @@ mod tests {
         };
         assert_eq!(one.to_args(), ["--spin", "true"]);
         assert_eq!(parse_cli(&["--spin", "true"]).overrides.tuning, one);
+    }
+
+    #[test]
+    fn hand_settings_are_checked() {
+        let base = Config {
+            streams: vec![0, 1],
+            ..Config::default()
+        };
+        assert_eq!(base.max_hands, 2, "two hands by default");
+        assert!(base.validate().is_ok());
+        let bad = |c: Config, key: &str| {
+            let e = c.validate().unwrap_err().to_string();
+            assert!(e.contains(key), "{e}");
+        };
+        bad(
+            Config {
+                max_hands: 3,
+                ..base.clone()
+            },
+            "max-hands",
+        );
+        bad(
+            Config {
+                max_hands: 0,
+                ..base.clone()
+            },
+            "max-hands",
+        );
+        bad(
+            Config {
+                left_hands: vec![4],
+                ..base.clone()
+            },
+            "left-hands",
+        );
+        bad(
+            Config {
+                left_hands: vec![1],
+                right_hands: vec![1],
+                ..base.clone()
+            },
+            "both left and right",
+        );
+        let ok = Config {
+            left_hands: vec![0],
+            right_hands: vec![1],
+            max_hands: 1,
+            ..base
+        };
+        assert!(ok.validate().is_ok());
     }
 }

@@ -40,6 +40,7 @@
 
 pub mod config;
 mod fault;
+mod hands;
 mod publisher;
 mod receiver;
 pub mod shape_lock;
@@ -400,7 +401,7 @@ impl Service {
         let counters = Arc::new(Counters::new(config.streams.len()));
         let tracks: worker::Tracks = Arc::new(
             (0..config.streams.len())
-                .map(|_| Mutex::new(None))
+                .map(|_| Mutex::new(hands::StreamHands::default()))
                 .collect(),
         );
 
@@ -410,6 +411,7 @@ impl Service {
             config
                 .streams
                 .iter()
+                .flat_map(|id| std::iter::repeat_n(id, hands::MAX_HANDS))
                 .map(|id| {
                     let stored = config
                         .shapes
@@ -476,6 +478,33 @@ impl Service {
                 pool: pool_tx.clone(),
                 answers: answers_tx.clone(),
                 tracks: Arc::clone(&tracks),
+                max_hands: config
+                    .streams
+                    .iter()
+                    .map(|id| {
+                        let declared =
+                            config.left_hands.contains(id) || config.right_hands.contains(id);
+                        if declared {
+                            1
+                        } else {
+                            config.max_hands
+                        }
+                    })
+                    .collect(),
+                sides: config
+                    .streams
+                    .iter()
+                    .map(|id| {
+                        if config.left_hands.contains(id) {
+                            Some(kinehand_proto::Handedness::LEFT)
+                        } else if config.right_hands.contains(id) {
+                            Some(kinehand_proto::Handedness::RIGHT)
+                        } else {
+                            None
+                        }
+                    })
+                    .collect(),
+                detect_interval_ns: config.detect_interval_ms * 1_000_000,
                 counters: Arc::clone(&counters),
                 max_batch: config.max_batch,
                 batch_window_ns: config.batch_window_us * 1000,

@@ -14,7 +14,7 @@ use crossbeam_channel::{Receiver, RecvTimeoutError};
 use kinehand_client::smoothing::{JointFilter, OneEuro};
 use kinehand_client::transport::{ResultSender, StatsSender};
 use kinehand_proto::{
-    monotonic_ns, PoseResult, Reason, Stats, Status, StreamCounters, STATS_STREAM_SLOTS,
+    monotonic_ns, PoseResult, Reason, Stats, Status, StreamCounters, MAX_HANDS, STATS_STREAM_SLOTS,
 };
 use tracing::{error, info, warn};
 
@@ -172,8 +172,9 @@ struct State {
     filed: Vec<bool>,
     /// Per stream: results numbered so far (the next [`PoseResult::answer_index`]).
     published: Vec<u64>,
-    /// Per stream: its One Euro filter, for the streams served smoothed.
-    filters: Vec<Option<JointFilter>>,
+    /// Per stream: a One Euro filter per hand, with the id of the hand it follows, for the
+    /// streams served smoothed.
+    filters: Vec<Option<[(u32, JointFilter); MAX_HANDS]>>,
 }
 
 impl PublisherThread {
@@ -193,7 +194,7 @@ impl PublisherThread {
             filters: (0..self.senders.len())
                 .map(|i| {
                     (self.smooth.get(i) == Some(&true))
-                        .then(|| JointFilter::new(OneEuro::default()))
+                        .then(|| std::array::from_fn(|_| (0, JointFilter::new(OneEuro::default()))))
                 })
                 .collect(),
         };
@@ -326,8 +327,29 @@ impl PublisherThread {
     /// A result that could not be published counts as a publish error, not as answered.
     fn publish(&self, st: &mut State, idx: usize, mut r: PoseResult) {
         // In frame order here, as the filter needs.
-        if let (Some(f), true) = (st.filters[idx].as_mut(), r.pose().is_some()) {
-            r.joints = f.filter(r.capture_ns, &r.joints);
+        // Each hand through the filter of its id; a hand new to the stream takes the filter of
+        // a hand this result does not have, started again (ids start at 1, so 0 is free).
+        if let (Some(fs), true) = (st.filters[idx].as_mut(), r.pose().is_some()) {
+            let n = (r.hands as usize).clamp(1, MAX_HANDS);
+            let ids = [r.hand_id, r.second.hand_id];
+            let t = r.capture_ns;
+            for (k, &id) in ids.iter().enumerate().take(n) {
+                let slot = fs
+                    .iter()
+                    .position(|(i, _)| *i == id)
+                    .or_else(|| fs.iter().position(|(i, _)| !ids[..n].contains(i)))
+                    .unwrap_or(k);
+                if fs[slot].0 != id {
+                    fs[slot].0 = id;
+                    fs[slot].1.reset();
+                }
+                let joints = if k == 0 {
+                    &mut r.joints
+                } else {
+                    &mut r.second.joints
+                };
+                *joints = fs[slot].1.filter(t, joints);
+            }
         }
         let now = monotonic_ns();
         r.published_ns = now;

@@ -52,7 +52,8 @@ pub(crate) struct ShapeLock {
     last_fit: Option<(u64, HandPose)>,
 }
 
-/// The lock-in states of all streams, shared by the workers.
+/// The lock-in states of all streams, [`MAX_HANDS`](crate::hands::MAX_HANDS) per stream (a
+/// hand's lock slot), shared by the workers.
 pub(crate) type ShapeLocks = Arc<Vec<Mutex<ShapeLock>>>;
 
 impl ShapeLock {
@@ -66,6 +67,15 @@ impl ShapeLock {
             last_pose_ns: None,
             last_fit: None,
         }
+    }
+
+    /// Starts again for a new hand (a new hand id takes this slot): the stored shape or
+    /// nothing.
+    pub fn restart(&mut self) {
+        self.samples.clear();
+        self.locked = self.stored;
+        self.last_pose_ns = None;
+        self.last_fit = None;
     }
 
     /// The shape locked for this hand, if any.

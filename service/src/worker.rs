@@ -31,11 +31,15 @@ use kinehand_depth::preprocess::{
     Crop, CubeConfig, CubeFrame, PixelWindow, PreprocessError, Preprocessor,
 };
 use kinehand_depth::DepthFrame;
-use kinehand_estimator::{Estimate, Estimator, EstimatorError, INPUT_LEN};
-use kinehand_proto::{monotonic_ns, GroundTruth, Hint, PoseResult, Reason, Status, NUM_JOINTS};
+use kinehand_estimator::{Estimate, Estimator, EstimatorError, INPUT_LEN, INPUT_PX};
+use kinehand_proto::{
+    monotonic_ns, GroundTruth, HandPose, Handedness, HandednessSource, Hint, PoseResult, Reason,
+    Status, WireJoints, NUM_JOINTS,
+};
 use nalgebra::Vector3;
 use tracing::{error, warn};
 
+use crate::hands::{FoundHand, HandTrack, StreamHands, MAX_HANDS, SAME_HAND_MM};
 use crate::publisher::Answer;
 use crate::receiver::Job;
 use crate::shape_lock::ShapeLocks;
@@ -73,22 +77,17 @@ pub const TRACK_MAX_AGE_NS: u64 = 250_000_000;
 /// (e.g. the last pose's box now holds only the background): automatic localization instead.
 pub const TRACK_MAX_JUMP_MM: f64 = 100.0;
 
-/// The last pose of a stream: it seeds the next frame's localization.
-#[derive(Debug, Clone, Copy)]
-pub(crate) struct Track {
-    /// Arrival index of the frame it came from (a newer frame's pose replaces it, an older
-    /// one, finished later by another worker, does not).
-    pub arrival: u64,
-    /// That frame's capture time.
-    pub capture_ns: u64,
-    /// That frame's hand centre, camera mm.
-    pub com: Vector3<f64>,
-    /// Its joints, camera mm.
-    pub joints: [Vector3<f64>; NUM_JOINTS],
-}
+/// The hands of all streams, shared by the workers.
+pub(crate) type Tracks = Arc<Vec<Mutex<StreamHands>>>;
 
-/// The tracks of all streams, shared by the workers.
-pub(crate) type Tracks = Arc<Vec<Mutex<Option<Track>>>>;
+/// The search for another hand leaves out every pixel connected to a tracked hand through
+/// neighbours at most this far apart in depth, mm (`Localizer::automatic_beside`).
+const CONNECTED_STEP_MM: f64 = 15.0;
+/// A hand found by the search for another may have at most this share of its region beyond
+/// twice the hand radius (`Localizer::spread_beyond_hand`).
+const MAX_EXTRA_SPREAD: f64 = 0.3;
+/// Crops per frame at most: every hand, each run as it is and mirrored.
+pub const ENTRIES_PER_FRAME: usize = 2 * MAX_HANDS;
 
 /// How the centre was found.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -98,6 +97,22 @@ enum Source {
     Automatic,
 }
 
+/// One hand of a job in the batch.
+#[derive(Debug, Clone, Copy)]
+struct HandSlot {
+    /// Batch entry of its crop, run as `ran_as` (mirrored for a left hand).
+    entry: usize,
+    /// While its handedness is estimated: the entry of the mirrored crop (`entry` then runs
+    /// as a right hand).
+    mirrored: Option<usize>,
+    ran_as: Handedness,
+    com: Vector3<f64>,
+    seeded_by: Option<u32>,
+    /// Found by the search for another hand beside tracked ones.
+    extra: bool,
+    given: Option<(Handedness, HandednessSource)>,
+}
+
 /// What a job got before inference.
 struct Pending {
     stream_idx: usize,
@@ -105,6 +120,10 @@ struct Pending {
     result: PoseResult,
     /// The frame's ground truth (validated by the receiver), for the result's error.
     ground_truth: GroundTruth,
+    hands: [Option<HandSlot>; MAX_HANDS],
+    /// The frame looked for another hand.
+    searched: bool,
+    max_hands: usize,
 }
 
 /// Everything one worker thread needs.
@@ -115,6 +134,12 @@ pub(crate) struct Worker {
     pub pool: Sender<DepthFrame>,
     pub answers: Sender<Answer>,
     pub tracks: Tracks,
+    /// Per stream index: hands tracked at most.
+    pub max_hands: Vec<usize>,
+    /// Per stream index: the side the configuration declares.
+    pub sides: Vec<Option<Handedness>>,
+    /// How often a stream with room for another hand looks for one, ns.
+    pub detect_interval_ns: u64,
     pub counters: Arc<Counters>,
     pub max_batch: usize,
     pub batch_window_ns: u64,
@@ -150,6 +175,8 @@ struct Buffers {
     frames: Vec<CubeFrame>,
     estimates: Vec<Estimate>,
     pending: Vec<Pending>,
+    /// Pixels of other hands taken out of the frame while a hand's crop is made.
+    hidden: Vec<(u32, u16)>,
     /// Per stream index: the newest arrival in the batch being prepared (newest-first
     /// streams).
     newest: Vec<Option<u64>>,
@@ -182,10 +209,11 @@ impl Worker {
             preprocessor: Preprocessor::new(cube),
             crop: Crop::new(cube),
             batch: Vec::with_capacity(self.max_batch),
-            images: vec![0.0; self.max_batch * INPUT_LEN],
-            frames: Vec::with_capacity(self.max_batch),
-            estimates: vec![Estimate::default(); self.max_batch],
+            images: vec![0.0; self.max_batch * ENTRIES_PER_FRAME * INPUT_LEN],
+            frames: Vec::with_capacity(self.max_batch * ENTRIES_PER_FRAME),
+            estimates: vec![Estimate::default(); self.max_batch * ENTRIES_PER_FRAME],
             pending: Vec::with_capacity(self.max_batch),
+            hidden: Vec::new(),
             newest: vec![None; self.newest_first.len()],
             failures: 0,
         };
@@ -305,22 +333,9 @@ impl Worker {
         }
     }
 
-    fn track(&self, stream_idx: usize) -> Option<Track> {
+    fn hands(&self, stream_idx: usize) -> Option<std::sync::MutexGuard<'_, StreamHands>> {
         let slot = self.tracks.get(stream_idx)?;
-        *slot.lock().unwrap_or_else(|p| p.into_inner())
-    }
-
-    /// Sets (or with `None` drops) the stream's track from the frame of `arrival`, unless
-    /// the track already comes from a newer frame (another worker may finish an older frame
-    /// later).
-    fn set_track(&self, stream_idx: usize, arrival: u64, track: Option<Track>) {
-        let Some(slot) = self.tracks.get(stream_idx) else {
-            return;
-        };
-        let mut slot = slot.lock().unwrap_or_else(|p| p.into_inner());
-        if slot.is_none_or(|old| old.arrival < arrival) {
-            *slot = track;
-        }
+        Some(slot.lock().unwrap_or_else(|p| p.into_inner()))
     }
 
     fn process(&mut self, b: &mut Buffers) {
@@ -341,7 +356,7 @@ impl Worker {
         if b.pending.is_empty() {
             return;
         }
-        let n = b.pending.len();
+        let n = b.frames.len();
         let t0 = monotonic_ns();
         let run = catch_unwind(AssertUnwindSafe(|| {
             self.estimator
@@ -381,23 +396,15 @@ impl Worker {
             }
         };
         let mut pending = std::mem::take(&mut b.pending);
-        for (i, p) in pending.drain(..).enumerate() {
+        for p in pending.drain(..) {
             let t1 = monotonic_ns();
             let (stream_idx, arrival, sequence) = (p.stream_idx, p.arrival, p.result.sequence);
             let mut fallback = p.result;
             // Result assembly runs outside the cascade's guard: a panic here must still give
             // the frame its one answer.
-            let crop = (&b.frames[i], &b.images[i * INPUT_LEN..(i + 1) * INPUT_LEN]);
+            let batch = (&b.estimates[..n], &b.frames[..], &b.images[..n * INPUT_LEN]);
             let assembled = catch_unwind(AssertUnwindSafe(|| {
-                self.assemble(
-                    p,
-                    &b.estimates[i],
-                    crop,
-                    n,
-                    inference_ns,
-                    failure.as_ref(),
-                    t1,
-                )
+                self.assemble(p, batch, n, inference_ns, failure.as_ref(), t1)
             }));
             match assembled {
                 Ok(r) => self.answer(stream_idx, arrival, r),
@@ -424,14 +431,14 @@ impl Worker {
         b.pending = pending;
     }
 
-    /// The result of one frame of a batch that ran (or failed with `failure`) on `crop` (its
-    /// geometry and image); sets the stream's track from a pose.
+    /// The result of one frame of a batch that ran (or failed with `failure`): its hands
+    /// matched to the stream's tracks (ids, handedness), each re-posed by the lock-in when it
+    /// has one, mirrored back when left, in the order of their ids.
     #[allow(clippy::too_many_arguments)]
     fn assemble(
         &self,
         p: Pending,
-        e: &Estimate,
-        crop: (&CubeFrame, &[f32]),
+        (estimates, frames, images): (&[Estimate], &[CubeFrame], &[f32]),
         n: usize,
         inference_ns: u64,
         failure: Option<&(Reason, TextBuf)>,
@@ -446,77 +453,208 @@ impl Worker {
             return r;
         }
         self.faults.after_inference(r.sequence);
-        let mut finite = true;
-        for (dst, src) in r.joints.iter_mut().zip(&e.joints_camera_mm) {
-            for c in 0..3 {
-                dst[c] = src[c] as f32;
-                finite &= dst[c].is_finite();
+        let image = |e: usize| &images[e * INPUT_LEN..(e + 1) * INPUT_LEN];
+        let finite = |e: usize| {
+            estimates[e]
+                .joints_camera_mm
+                .iter()
+                .all(|j| j.iter().all(|v| (*v as f32).is_finite()))
+        };
+        let agreement =
+            |e: usize| depth_agreement(&frames[e], image(e), &estimates[e].joints_camera_mm);
+        // Per hand: the run kept (the better fit of the two while estimating the side).
+        let mut found: [Option<FoundHand>; MAX_HANDS] = [None; MAX_HANDS];
+        let mut entries = [0usize; MAX_HANDS];
+        let mut non_finite = false;
+        let mut count = 0;
+        for slot in p.hands.iter().flatten() {
+            let plain = finite(slot.entry).then(|| (slot.entry, agreement(slot.entry)));
+            let mirrored = slot
+                .mirrored
+                .and_then(|m| finite(m).then(|| (m, agreement(m))));
+            let (entry, confidence, ran_as, vote) = match (plain, mirrored) {
+                (Some((e, c)), None) => (e, c, slot.ran_as, None),
+                (None, Some((m, c))) => (m, c, Handedness::LEFT, Some(-c)),
+                (Some((e, c)), Some((m, cm))) => {
+                    if cm > c {
+                        (m, cm, Handedness::LEFT, Some(c - cm))
+                    } else {
+                        (e, c, Handedness::RIGHT, Some(c - cm))
+                    }
+                }
+                (None, None) => {
+                    non_finite = true;
+                    continue;
+                }
+            };
+            let mut joints = estimates[entry].joints_camera_mm;
+            if ran_as == Handedness::LEFT {
+                mirror_x(&mut joints);
             }
+            found[count] = Some(FoundHand {
+                com: slot.com,
+                joints,
+                confidence,
+                seeded_by: slot.seeded_by,
+                extra: slot.extra,
+                given: slot.given,
+                vote,
+                ran_as,
+            });
+            entries[count] = entry;
+            count += 1;
         }
-        if !finite {
-            r.set_status(
-                Status::MODEL_ERROR,
-                Reason::NON_FINITE_OUTPUT,
-                "non-finite joints",
-            );
-            r.joints = [[0.0; 3]; NUM_JOINTS];
+        if count == 0 {
+            let (reason, text) = if non_finite {
+                (Reason::NON_FINITE_OUTPUT, "non-finite joints")
+            } else {
+                (
+                    Reason::INFERENCE_FAILED,
+                    "no hand came back from the cascade",
+                )
+            };
+            r.set_status(Status::MODEL_ERROR, reason, text);
             r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
             return r;
         }
-        if let Some(params) = &e.params_camera {
-            for (dst, &src) in r.params.iter_mut().zip(params.0.iter()) {
-                *dst = src as f32;
+        let found_list: [FoundHand; MAX_HANDS] =
+            std::array::from_fn(|k| found[k].unwrap_or(found[0].expect("count > 0")));
+        let mut assigned = [None; MAX_HANDS];
+        if let Some(mut hands) = self.hands(p.stream_idx) {
+            hands.assign(
+                p.arrival,
+                r.capture_ns,
+                &found_list[..count],
+                p.max_hands,
+                &mut assigned,
+            );
+            if p.searched {
+                hands.detected(r.capture_ns);
             }
-            r.has_params = 1;
         }
-        r.t = [e.t_mm.x as f32, e.t_mm.y as f32, e.t_mm.z as f32];
-        r.alpha_z = e.alpha_z_rad as f32;
-        r.scale = e.scale as f32;
-        r.has_pose = 1;
-        r.confidence = depth_agreement(crop.0, crop.1, &e.joints_camera_mm);
-        if let (Some(lock), Some(params)) = (&self.lock_in, &e.params_camera) {
-            self.apply_lock_in(lock, &p, params, &e.joints_camera_mm, crop, &mut r);
+        let mut poses = [HandPose::default(); MAX_HANDS];
+        let mut kept = 0;
+        for k in 0..count {
+            let (Some(f), Some(a)) = (found[k], assigned[k]) else {
+                continue;
+            };
+            let e = &estimates[entries[k]];
+            let hp = &mut poses[kept];
+            for (dst, src) in hp.joints.iter_mut().zip(&e.joints_camera_mm) {
+                *dst = [src.x as f32, src.y as f32, src.z as f32];
+            }
+            if let Some(params) = &e.params_camera {
+                for (dst, &src) in hp.params.iter_mut().zip(params.0.iter()) {
+                    *dst = src as f32;
+                }
+                hp.has_params = 1;
+            }
+            hp.t = [e.t_mm.x as f32, e.t_mm.y as f32, e.t_mm.z as f32];
+            hp.alpha_z = e.alpha_z_rad as f32;
+            hp.scale = e.scale as f32;
+            hp.com = [f.com.x as f32, f.com.y as f32, f.com.z as f32];
+            hp.confidence = f.confidence;
+            hp.has_pose = 1;
+            if let (Some(lock), Some(params)) = (&self.lock_in, &e.params_camera) {
+                let crop = (&frames[entries[k]], image(entries[k]));
+                let key = p.stream_idx * MAX_HANDS + a.lock_slot;
+                self.apply_lock_in(
+                    lock,
+                    key,
+                    a.new_lock,
+                    r.capture_ns,
+                    params,
+                    &e.joints_camera_mm,
+                    crop,
+                    hp,
+                );
+            }
+            if f.ran_as == Handedness::LEFT {
+                for j in hp.joints.iter_mut() {
+                    j[0] = -j[0];
+                }
+                hp.t[0] = -hp.t[0];
+                hp.alpha_z = -hp.alpha_z;
+            }
+            hp.hand_id = a.id;
+            hp.handedness = a.side;
+            hp.handedness_source = a.source;
+            hp.handedness_confidence = a.side_confidence;
+            kept += 1;
         }
+        if kept == 0 {
+            // Every hand was a duplicate or below the bar for a new hand: cannot happen for the
+            // first hand of a frame, kept as a clear answer all the same.
+            r.set_status(Status::NO_HAND, Reason::TOO_FEW_POINTS, "no hand kept");
+            r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
+            return r;
+        }
+        let poses = &mut poses[..kept];
+        poses.sort_by_key(|h| h.hand_id);
         if let Some(truth) = p.ground_truth.get() {
-            r.set_gt_error(truth);
+            let side = p.ground_truth.handedness;
+            let error = |h: &HandPose| mean_distance(&h.joints, truth);
+            let target = poses
+                .iter()
+                .position(|h| side != Handedness::UNKNOWN && h.handedness == side)
+                .unwrap_or_else(|| {
+                    (0..poses.len())
+                        .min_by(|&a, &b| error(&poses[a]).total_cmp(&error(&poses[b])))
+                        .unwrap_or(0)
+                });
+            poses[target].gt_error_mm = error(&poses[target]);
+            poses[target].has_gt_error = 1;
+        }
+        let first = poses[0];
+        r.joints = first.joints;
+        r.params = first.params;
+        r.has_params = first.has_params;
+        r.t = first.t;
+        r.alpha_z = first.alpha_z;
+        r.scale = first.scale;
+        r.com = first.com;
+        r.confidence = first.confidence;
+        r.has_gt_error = first.has_gt_error;
+        r.gt_error_mm = first.gt_error_mm;
+        r.hand_id = first.hand_id;
+        r.handedness = first.handedness;
+        r.handedness_source = first.handedness_source;
+        r.handedness_confidence = first.handedness_confidence;
+        r.has_pose = 1;
+        r.hands = kept as u32;
+        if kept > 1 {
+            r.second = poses[1];
         }
         r.set_status(Status::OK, Reason::NONE, "");
-        self.set_track(
-            p.stream_idx,
-            p.arrival,
-            Some(Track {
-                arrival: p.arrival,
-                capture_ns: r.capture_ns,
-                com: Vector3::new(
-                    f64::from(r.com[0]),
-                    f64::from(r.com[1]),
-                    f64::from(r.com[2]),
-                ),
-                joints: e.joints_camera_mm,
-            }),
-        );
         r.timings.postprocess_ns = monotonic_ns().saturating_sub(t1);
         r
     }
 
-    /// Re-poses `r` with its stream's locked shape, if the hand has one (else counts the frame
-    /// toward it). `fkine`: the frame's regressed pose with the median of the regressed
+    /// Re-poses the hand `hp` (the model's side: a left hand still mirrored) with the locked
+    /// shape of lock slot `key`, if the hand has one (else counts the frame toward it; a
+    /// `new_lock` starts the slot again for a new hand). `fkine`: the frame's regressed pose with the median of the regressed
     /// shapes. `ik`: the median of the shapes measured from the cascade's joints, and the pose
     /// fitted to those joints with it (warm-started from the stream's last fit, else from a
     /// rigid start). Joints, Λ and confidence follow; a fit that fails or gives non-finite
     /// joints leaves the cascade's result.
+    #[allow(clippy::too_many_arguments)]
     fn apply_lock_in(
         &self,
         lock: &LockIn,
-        p: &Pending,
+        key: usize,
+        new_lock: bool,
+        capture_ns: u64,
         params: &kinehand_hand::params::HandParams,
         cascade_joints: &kinehand_hand::fkine::Joints,
         crop: (&CubeFrame, &[f32]),
-        r: &mut PoseResult,
+        r: &mut HandPose,
     ) {
-        let Some(slot) = lock.locks.get(p.stream_idx) else {
+        let Some(slot) = lock.locks.get(key) else {
             return;
         };
+        if new_lock {
+            slot.lock().unwrap_or_else(|e| e.into_inner()).restart();
+        }
         let frame_shape = match &lock.ik {
             None => params.shape(),
             Some(_) => match kinehand_hand::shape::shape_from_joints(cascade_joints) {
@@ -527,11 +665,11 @@ impl Worker {
         let (shape, warm) = {
             let mut s = slot.lock().unwrap_or_else(|e| e.into_inner());
             let shape = s.observe(
-                r.capture_ns,
+                capture_ns,
                 &frame_shape,
                 r.confidence >= lock.min_confidence,
             );
-            (shape, s.warm_start(r.capture_ns))
+            (shape, s.warm_start(capture_ns))
         };
         let Some(shape) = shape else {
             return;
@@ -556,7 +694,7 @@ impl Worker {
                 };
                 slot.lock()
                     .unwrap_or_else(|e| e.into_inner())
-                    .set_fit(r.capture_ns, q.pose());
+                    .set_fit(capture_ns, q.pose());
                 q
             }
         };
@@ -575,7 +713,7 @@ impl Worker {
 
     /// Budget check, localization and pre-processing of one job: either a pending slot in
     /// the batch or an answer now. The frame buffer goes back to the pool either way.
-    fn prepare(&mut self, b: &mut Buffers, job: Job) {
+    fn prepare(&mut self, b: &mut Buffers, mut job: Job) {
         let start = monotonic_ns();
         let mut r = PoseResult::for_frame(&job.header, job.received_ns);
         r.timings.queue_ns = start.saturating_sub(job.received_ns);
@@ -603,58 +741,100 @@ impl Worker {
             self.recycle(job.stream_idx, job.frame);
             return;
         }
-        let track = match job.header.hint.get() {
-            Ok(None) => self
-                .track(job.stream_idx)
-                .filter(|t| job.header.capture_ns.saturating_sub(t.capture_ns) <= TRACK_MAX_AGE_NS),
-            _ => None,
-        };
-        let slot = b.pending.len();
-        let image = &mut b.images[slot * INPUT_LEN..(slot + 1) * INPUT_LEN];
+        let si = job.stream_idx;
+        let max_hands = self.max_hands.get(si).copied().unwrap_or(1);
+        let cfg_side = self.sides.get(si).copied().flatten();
+        let hinted = !matches!(job.header.hint.get(), Ok(None));
+        // The stream's fresh tracks, copied out of the lock.
+        let mut seeds: [Option<HandTrack>; MAX_HANDS] = [None; MAX_HANDS];
+        let mut last_detect = 0;
+        if !hinted {
+            if let Some(h) = self.hands(si) {
+                let fresh = h.fresh(job.header.capture_ns, TRACK_MAX_AGE_NS);
+                for (dst, t) in seeds.iter_mut().zip(fresh.take(max_hands)) {
+                    *dst = Some(*t);
+                }
+                last_detect = h.last_detect_ns;
+            }
+        }
+        let search_due = self.detect_interval_ns == 0
+            || job.header.capture_ns >= last_detect.saturating_add(self.detect_interval_ns)
+            || job.header.capture_ns < last_detect;
+        let first_entry = b.frames.len();
+        let margin = self.track_margin_mm;
         let outcome = catch_unwind(AssertUnwindSafe(|| {
-            locate_and_crop(
-                &mut b.localizer,
-                &mut b.preprocessor,
-                &mut b.crop,
-                &job,
-                track.as_ref(),
-                self.track_margin_mm,
-            )
+            find_hands(b, &mut job, &seeds, max_hands, search_due, margin)
         }));
         match outcome {
-            Ok(Ok((com, source))) => {
-                let counter = match source {
+            Ok(Ok(mut found)) => {
+                let counter = match found.source {
                     Source::Hint => &self.counters.by_hint,
                     Source::Tracking => &self.counters.by_tracking,
                     Source::Automatic => &self.counters.by_automatic,
                 };
                 counter.fetch_add(1, Ordering::Relaxed);
-                image.copy_from_slice(&b.crop.image);
-                b.frames.push(b.crop.geometry);
-                r.com = [com.x as f32, com.y as f32, com.z as f32];
+                let count = found.hands.iter().flatten().count();
+                let hint_side = (job.header.handedness != Handedness::UNKNOWN)
+                    .then_some((job.header.handedness, HandednessSource::HINT));
+                for h in found.hands.iter_mut().flatten() {
+                    let seed = h
+                        .seeded_by
+                        .and_then(|id| seeds.iter().flatten().find(|t| t.id == id));
+                    h.given = cfg_side
+                        .map(|side| (side, HandednessSource::CONFIG))
+                        .or(if count == 1 { hint_side } else { None });
+                    let side = match (h.given, seed) {
+                        (Some((side, _)), _) => Some(side),
+                        (None, Some(t)) if !t.estimating() && t.side != Handedness::UNKNOWN => {
+                            Some(t.side)
+                        }
+                        _ => None,
+                    };
+                    match side {
+                        Some(Handedness::LEFT) => {
+                            mirror_entry(b, h.entry);
+                            h.ran_as = Handedness::LEFT;
+                        }
+                        Some(_) => h.ran_as = Handedness::RIGHT,
+                        None => {
+                            h.mirrored = Some(push_mirrored(b, h.entry));
+                            h.ran_as = Handedness::RIGHT;
+                        }
+                    }
+                }
+                if let Some(h) = found.hands[0] {
+                    r.com = [h.com.x as f32, h.com.y as f32, h.com.z as f32];
+                }
                 r.timings.preprocess_ns = monotonic_ns().saturating_sub(start);
                 b.pending.push(Pending {
-                    stream_idx: job.stream_idx,
+                    stream_idx: si,
                     arrival: job.arrival,
                     result: r,
                     ground_truth: job.header.ground_truth,
+                    hands: found.hands,
+                    searched: found.searched,
+                    max_hands,
                 });
             }
             Ok(Err((status, reason, text))) => {
+                b.frames.truncate(first_entry);
                 r.set_status(status, reason, text.as_str());
                 r.timings.preprocess_ns = monotonic_ns().saturating_sub(start);
                 if status == Status::NO_HAND {
-                    self.set_track(job.stream_idx, job.arrival, None);
+                    if let Some(mut h) = self.hands(si) {
+                        h.lost_all(job.arrival);
+                    }
                 }
-                self.answer(job.stream_idx, job.arrival, r);
+                self.answer(si, job.arrival, r);
             }
             Err(_) => {
+                b.frames.truncate(first_entry);
                 // A bug in the geometry code; its buffers may be inconsistent now.
                 if b.log_this_failure() {
                     error!(
                         "worker {}: pre-processing panicked on stream index {} sequence {} \
                          (failure {})",
-                        self.id, job.stream_idx, job.header.sequence, b.failures
+                        self.id, si, job.header.sequence, b.failures
                     );
                 }
                 b.localizer = Localizer::new(LocalizeConfig::default());
@@ -664,7 +844,7 @@ impl Worker {
                     Reason::INFERENCE_FAILED,
                     "pre-processing panicked",
                 );
-                self.answer(job.stream_idx, job.arrival, r);
+                self.answer(si, job.arrival, r);
             }
         }
         self.recycle(job.stream_idx, job.frame);
@@ -705,23 +885,50 @@ fn preprocess_refusal(e: &PreprocessError) -> Refusal {
     }
 }
 
-/// The hand centre and the crop around it.
-fn locate_and_crop(
-    localizer: &mut Localizer,
-    preprocessor: &mut Preprocessor,
-    crop: &mut Crop,
-    job: &Job,
-    track: Option<&Track>,
+/// The hands a frame's crops were made for.
+struct FoundCrops {
+    hands: [Option<HandSlot>; MAX_HANDS],
+    /// How the first hand's centre was found.
+    source: Source,
+    /// The frame looked for another hand.
+    searched: bool,
+}
+
+/// A slot for the crop just pushed at `entry` (as a right hand until the sides are known).
+fn slot(entry: usize, com: Vector3<f64>, seeded_by: Option<u32>, extra: bool) -> HandSlot {
+    HandSlot {
+        entry,
+        mirrored: None,
+        ran_as: Handedness::RIGHT,
+        com,
+        seeded_by,
+        extra,
+        given: None,
+    }
+}
+
+/// The hands' centres and crops, each pushed as a batch entry: the hint's hand; else every
+/// fresh track's hand (a crop around its last pose), and when `search_due` and there is room,
+/// another hand found automatically with the tracked ones masked out; else one hand found
+/// automatically.
+fn find_hands(
+    b: &mut Buffers,
+    job: &mut Job,
+    seeds: &[Option<HandTrack>; MAX_HANDS],
+    max_hands: usize,
+    search_due: bool,
     track_margin_mm: f64,
-) -> Result<(Vector3<f64>, Source), Refusal> {
-    let frame = &job.frame;
+) -> Result<FoundCrops, Refusal> {
+    let header = job.header;
+    let frame = &mut job.frame;
+    let mut hands = [None; MAX_HANDS];
     // The hint was validated by the receiver; an unknown kind cannot reach here.
-    let hinted = match job.header.hint.get() {
+    let hinted = match header.hint.get() {
         Ok(Some(Hint::ComUvd { u, v, depth_mm })) => Some(Localizer::centre_from_uvd(
             frame,
             &Vector3::new(f64::from(u), f64::from(v), f64::from(depth_mm)),
         )),
-        Ok(Some(Hint::Box { u0, v0, u1, v1 })) => Some(localizer.centre_from_box(
+        Ok(Some(Hint::Box { u0, v0, u1, v1 })) => Some(b.localizer.centre_from_box(
             frame,
             &PixelBox {
                 u0: f64::from(u0),
@@ -732,38 +939,198 @@ fn locate_and_crop(
         )),
         _ => None,
     };
-    if let Some(centre) = hinted {
+    // One hand at a centre found without a track: the hint's, or the automatic one.
+    let single = |b: &mut Buffers,
+                  frame: &DepthFrame,
+                  centre: Result<Vector3<f64>, LocalizeError>,
+                  source: Source|
+     -> Result<FoundCrops, Refusal> {
         let com = centre.map_err(|e| localize_refusal(&e))?;
-        preprocessor
-            .run(frame, &com, crop)
+        b.preprocessor
+            .run(frame, &com, &mut b.crop)
             .map_err(|e| preprocess_refusal(&e))?;
-        return Ok((com, Source::Hint));
+        let mut hands = [None; MAX_HANDS];
+        hands[0] = Some(slot(push_crop(b), com, None, false));
+        Ok(FoundCrops {
+            hands,
+            source,
+            searched: false,
+        })
+    };
+    if let Some(centre) = hinted {
+        return single(b, frame, centre, Source::Hint);
     }
-    if let Some(t) = track {
-        if let Ok(com) = localizer.centre_from_joints(frame, &t.joints) {
-            // Only the pixels around the last pose (grown by the margin): the scene and the
-            // body around the hand cost nothing.
-            let window = (track_margin_mm > 0.0)
-                .then(|| PixelWindow::around(&t.joints, &frame.intrinsics, track_margin_mm))
-                .flatten();
-            if (com - t.com).norm() <= TRACK_MAX_JUMP_MM
-                && preprocessor
-                    .run_within(frame, &com, window.as_ref(), crop)
-                    .is_ok()
-            {
-                return Ok((com, Source::Tracking));
+    let mut n = 0;
+    let n_seeds = seeds.iter().flatten().count();
+    for (k, t) in seeds.iter().enumerate() {
+        let Some(t) = t else {
+            continue;
+        };
+        // With two hands, each crop is made without the other hand's pixels (its connected
+        // region, unless the two touch): a hand in front of the other, bigger in the crop,
+        // would otherwise draw the cascade and the track onto itself.
+        let mut others: [&[Vector3<f64>]; MAX_HANDS] = [&[]; MAX_HANDS];
+        let mut m = 0;
+        for (j, o) in seeds.iter().enumerate() {
+            if let (true, Some(o)) = (j != k, o) {
+                others[m] = &o.joints[..];
+                m += 1;
             }
         }
-        // Lost: the hand left the last pose's box, or the box now finds something else.
-        // Look for it afresh.
+        let hide = n_seeds > 1
+            && b.localizer
+                .mark_connected(frame, &others[..m], CONNECTED_STEP_MM)
+                .is_ok()
+            && !b.localizer.marked_reaches(frame, &t.joints);
+        if hide {
+            hide_marked(frame, b.localizer.marked(), &mut b.hidden);
+        }
+        let made = crop_tracked(b, frame, t, &hands[..n], track_margin_mm);
+        if hide {
+            restore_hidden(frame, &mut b.hidden);
+        }
+        if let Some(com) = made {
+            hands[n] = Some(slot(push_crop(b), com, Some(t.id), false));
+            n += 1;
+        }
     }
-    let com = localizer
-        .automatic(frame)
-        .map_err(|e| localize_refusal(&e))?;
-    preprocessor
-        .run(frame, &com, crop)
-        .map_err(|e| preprocess_refusal(&e))?;
-    Ok((com, Source::Automatic))
+    if n == 0 {
+        let centre = b.localizer.automatic(frame);
+        return single(b, frame, centre, Source::Automatic);
+    }
+    let searched = n < max_hands && search_due;
+    if searched {
+        let mut tracked: [&[Vector3<f64>]; MAX_HANDS] = [&[]; MAX_HANDS];
+        for (dst, t) in tracked.iter_mut().zip(seeds.iter().flatten()) {
+            *dst = &t.joints[..];
+        }
+        let n_tracked = seeds.iter().flatten().count();
+        if let Ok(com) =
+            b.localizer
+                .automatic_beside(frame, &tracked[..n_tracked], CONNECTED_STEP_MM)
+        {
+            let apart = hands[..n]
+                .iter()
+                .flatten()
+                .all(|h: &HandSlot| (h.com - com).norm() >= SAME_HAND_MM);
+            // A region that spreads far beyond a hand is a wall or a body, not another hand.
+            let hand_sized = b.localizer.spread_beyond_hand(&com) <= MAX_EXTRA_SPREAD;
+            if apart && hand_sized {
+                // Its crop without the tracked hands (the region the search left out).
+                hide_marked(frame, b.localizer.marked(), &mut b.hidden);
+                let made = b.preprocessor.run(frame, &com, &mut b.crop).is_ok();
+                restore_hidden(frame, &mut b.hidden);
+                if made {
+                    hands[n] = Some(slot(push_crop(b), com, None, true));
+                }
+            }
+        }
+    }
+    Ok(FoundCrops {
+        hands,
+        source: Source::Tracking,
+        searched,
+    })
+}
+
+/// The centre and crop of a tracked hand around its last pose, into the worker's crop; `None`
+/// when it is lost (the hand left the last pose's box, or the box now finds something else
+/// more than [`TRACK_MAX_JUMP_MM`] away) or is a hand already found.
+fn crop_tracked(
+    b: &mut Buffers,
+    frame: &DepthFrame,
+    t: &HandTrack,
+    found: &[Option<HandSlot>],
+    track_margin_mm: f64,
+) -> Option<Vector3<f64>> {
+    let com = b.localizer.centre_from_joints(frame, &t.joints).ok()?;
+    // Only the pixels around the last pose (grown by the margin): the scene and the body
+    // around the hand cost nothing.
+    let window = (track_margin_mm > 0.0)
+        .then(|| PixelWindow::around(&t.joints, &frame.intrinsics, track_margin_mm))
+        .flatten();
+    let apart = found
+        .iter()
+        .flatten()
+        .all(|h| (h.com - com).norm() >= SAME_HAND_MM);
+    (apart
+        && (com - t.com).norm() <= TRACK_MAX_JUMP_MM
+        && b.preprocessor
+            .run_within(frame, &com, window.as_ref(), &mut b.crop)
+            .is_ok())
+    .then_some(com)
+}
+
+/// Zeroes the frame's pixels where `marked` is set, keeping them in `hidden`.
+fn hide_marked(frame: &mut DepthFrame, marked: &[u8], hidden: &mut Vec<(u32, u16)>) {
+    hidden.clear();
+    for (i, (p, &m)) in frame.pixels.iter_mut().zip(marked).enumerate() {
+        if m != 0 && *p != 0 {
+            hidden.push((i as u32, *p));
+            *p = 0;
+        }
+    }
+}
+
+/// Puts back what [`hide_marked`] took.
+fn restore_hidden(frame: &mut DepthFrame, hidden: &mut Vec<(u32, u16)>) {
+    for &(i, p) in hidden.iter() {
+        frame.pixels[i as usize] = p;
+    }
+    hidden.clear();
+}
+
+/// Appends the worker's crop as the batch's next entry; its index.
+fn push_crop(b: &mut Buffers) -> usize {
+    let e = b.frames.len();
+    b.images[e * INPUT_LEN..(e + 1) * INPUT_LEN].copy_from_slice(&b.crop.image);
+    b.frames.push(b.crop.geometry);
+    e
+}
+
+/// Mirrors entry `e` through the camera's x in place: its columns reversed (the cube's x
+/// negated, exactly: grid column i covers −x of column N−1−i) and its geometry that of the
+/// mirrored centre, whose cube frame is the original's with x negated
+/// (docs/DESIGN.md §5, "Two hands").
+fn mirror_entry(b: &mut Buffers, e: usize) {
+    for row in b.images[e * INPUT_LEN..(e + 1) * INPUT_LEN].chunks_exact_mut(INPUT_PX) {
+        row.reverse();
+    }
+    let g = b.frames[e];
+    let c = g.com_mm;
+    if let Ok(m) = CubeFrame::new(Vector3::new(-c.x, c.y, c.z), g.cube) {
+        b.frames[e] = m;
+    }
+}
+
+/// Appends a mirrored copy of entry `e`; its index.
+fn push_mirrored(b: &mut Buffers, e: usize) -> usize {
+    let m = b.frames.len();
+    b.images
+        .copy_within(e * INPUT_LEN..(e + 1) * INPUT_LEN, m * INPUT_LEN);
+    b.frames.push(b.frames[e]);
+    mirror_entry(b, m);
+    m
+}
+
+/// x → −x for every joint (camera frame): a left hand from its mirror image and back.
+fn mirror_x(joints: &mut [Vector3<f64>; NUM_JOINTS]) {
+    for j in joints.iter_mut() {
+        j.x = -j.x;
+    }
+}
+
+/// Mean distance of two joint sets, mm.
+fn mean_distance(a: &WireJoints, b: &WireJoints) -> f32 {
+    let sum: f32 = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| {
+            let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+            (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+        })
+        .sum();
+    sum / NUM_JOINTS as f32
 }
 
 #[cfg(test)]

@@ -19,6 +19,9 @@
 //!    adds depth-dependent Gaussian noise, drops edge pixels and punches holes, and writes the
 //!    `u16` [`DepthFrame`] (1 mm per unit).
 //!
+//! Two hands in one frame (a left hand is the mirror image of the right-hand model, both in
+//! one z-buffer, placed apart, near or overlapping): [`two_hands`], [`TwoHandSynthesizer`].
+//!
 //! ## One frame
 //!
 //! ```
@@ -86,6 +89,8 @@ pub mod render;
 pub mod rng;
 /// Subject shapes, gesture poses, viewpoints.
 pub mod sampler;
+/// Frames with two hands (a left and a right): mirroring, one shared z-buffer, layouts.
+pub mod two_hands;
 
 pub use error::{Result, SynthError};
 pub use noise::{Background, BackgroundOptions, Body, NoiseOptions, SensorNoise, Wall};
@@ -96,6 +101,10 @@ pub use rng::{mix_seed, SynthRng};
 pub use sampler::{
     subject_shape, subject_shape_of, subject_shape_spread, FrameSampler, Gesture, Population,
     SampledHand, SamplerConfig, ViewKind,
+};
+pub use two_hands::{
+    mirror_joints, HandInScene, Handedness, MultiHandFrame, RenderedHand, TwoHandLayout,
+    TwoHandPlacement, TwoHandPlacer, TwoHandSynthesizer,
 };
 
 use kinehand_depth::{DepthFrame, Intrinsics};

@@ -555,13 +555,6 @@ impl Background {
         let centre = joints.iter().fold(Vector3::zeros(), |a, j| a + j) / joints.len() as f64;
         let wrist = joints[Joint::W.index()];
         let mut bg = Background::default();
-        let uniform = |rng: &mut R, r: (f64, f64)| {
-            if r.1 > r.0 {
-                rng.random_range(r.0..r.1)
-            } else {
-                r.0
-            }
-        };
         if let Some(end) = forearm_end {
             far = far.max(end.z);
             if options.body && end.z > wrist.z {
@@ -579,19 +572,58 @@ impl Background {
             }
         }
         if options.wall {
-            let gap = uniform(rng, options.wall_gap_mm);
-            let tilt = if options.wall_max_tilt_rad > 0.0 {
-                rng.random_range(0.0..options.wall_max_tilt_rad)
-            } else {
-                0.0
-            };
-            let az: f64 = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
-            let normal = Vector3::new(tilt.sin() * az.cos(), tilt.sin() * az.sin(), tilt.cos());
-            let anchor = Vector3::new(centre.x, centre.y, far + gap);
-            bg.wall = Some(Wall {
-                normal,
-                offset_mm: normal.dot(&anchor),
+            bg.wall = Some(sample_wall(options, rng, &centre, far));
+        }
+        bg
+    }
+
+    /// [`Background::sample`] for several hands in one frame (`(joints, forearm_end)` per
+    /// hand): the wall behind the farthest point of any hand or forearm, centred on all the
+    /// joints; the torso (if asked for) behind the far ends of the forearms that point away
+    /// from the camera, centred between them, as one body carries both arms. For one hand
+    /// the same draws and the same background as [`Background::sample`].
+    pub fn sample_hands<'a, R, I>(options: &BackgroundOptions, hands: I, rng: &mut R) -> Background
+    where
+        R: Rng + ?Sized,
+        I: IntoIterator<Item = (&'a Joints, Option<Vector3<f64>>)>,
+        I::IntoIter: Clone,
+    {
+        let hands = hands.into_iter();
+        let mut far = f64::NEG_INFINITY;
+        let mut sum = Vector3::zeros();
+        let mut count = 0usize;
+        // Ends of the forearms pointing away: their sum, count and farthest depth.
+        let (mut ends, mut n_ends) = (Vector3::zeros(), 0usize);
+        for (joints, forearm_end) in hands.clone() {
+            far = joints.iter().map(|j| j.z).fold(far, f64::max);
+            sum = joints.iter().fold(sum, |a, j| a + j);
+            count += joints.len();
+            if let Some(end) = forearm_end {
+                far = far.max(end.z);
+                if end.z > joints[Joint::W.index()].z {
+                    ends += end;
+                    n_ends += 1;
+                }
+            }
+        }
+        let centre = sum / count.max(1) as f64;
+        let mut bg = Background::default();
+        if options.body && n_ends > 0 {
+            let end = ends / n_ends as f64;
+            let [rx, ry, rz] = options.body_radii_mm;
+            let gap = uniform(rng, options.body_gap_mm);
+            let yaw = rng.random_range(-0.35..0.35);
+            // `far` already holds every forearm end.
+            let z = far + rz + gap;
+            bg.body = Some(Body {
+                center: Vector3::new(end.x, end.y + 0.3 * ry, z),
+                radii_mm: [rx, ry, rz],
+                axes: Rotation3::from_axis_angle(&Vector3::y_axis(), yaw),
             });
+            far = far.max(z + rz);
+        }
+        if options.wall {
+            bg.wall = Some(sample_wall(options, rng, &centre, far));
         }
         bg
     }
@@ -654,6 +686,38 @@ impl Background {
     }
 }
 
+/// A draw from `r` (its low end when empty).
+fn uniform<R: Rng + ?Sized>(rng: &mut R, r: (f64, f64)) -> f64 {
+    if r.1 > r.0 {
+        rng.random_range(r.0..r.1)
+    } else {
+        r.0
+    }
+}
+
+/// A wall `wall_gap_mm` behind `far_mm`, facing the camera within `wall_max_tilt_rad`, through
+/// the point behind `centre` (the draws both `Background` samplers share, in their order).
+fn sample_wall<R: Rng + ?Sized>(
+    options: &BackgroundOptions,
+    rng: &mut R,
+    centre: &Vector3<f64>,
+    far_mm: f64,
+) -> Wall {
+    let gap = uniform(rng, options.wall_gap_mm);
+    let tilt = if options.wall_max_tilt_rad > 0.0 {
+        rng.random_range(0.0..options.wall_max_tilt_rad)
+    } else {
+        0.0
+    };
+    let az: f64 = rng.random_range(-std::f64::consts::PI..std::f64::consts::PI);
+    let normal = Vector3::new(tilt.sin() * az.cos(), tilt.sin() * az.sin(), tilt.cos());
+    let anchor = Vector3::new(centre.x, centre.y, far_mm + gap);
+    Wall {
+        normal,
+        offset_mm: normal.dot(&anchor),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -695,6 +759,30 @@ mod tests {
         assert!((kurt - 3.0).abs() < 0.05, "kurtosis {kurt}");
         assert!((inverse_normal_cdf(0.975) - 1.959_964).abs() < 1e-6);
         assert!((inverse_normal_cdf(0.001) + 3.090_232).abs() < 1e-5);
+    }
+
+    #[test]
+    fn one_hand_of_sample_hands_is_sample() {
+        use crate::sampler::{FrameSampler, SamplerConfig};
+        let sampler =
+            FrameSampler::new(SamplerConfig::new(kinehand_depth::Intrinsics::NYU)).unwrap();
+        let o = BackgroundOptions::default();
+        let mut bodies = 0;
+        for i in 0..40 {
+            let h = sampler.sample(3, i % 5, 8, u64::from(i));
+            let j = sampler.model().fkine(&h.params);
+            let w = j[Joint::W.index()];
+            // Forearm ends both away from and toward the camera.
+            let end = Some(w + Vector3::new(30.0, -20.0, if i % 3 == 0 { -80.0 } else { 150.0 }));
+            for e in [end, None] {
+                let a = Background::sample(&o, &j, e, &mut SynthRng::seed_from_u64(i.into()));
+                let b =
+                    Background::sample_hands(&o, [(&j, e)], &mut SynthRng::seed_from_u64(i.into()));
+                assert_eq!(a, b, "hand {i}");
+                bodies += usize::from(a.body.is_some());
+            }
+        }
+        assert!(bodies > 10);
     }
 
     #[test]

@@ -40,9 +40,11 @@
 //! noise pass touch only those pixels.
 //!
 //! A [`Renderer`] holds the z-buffer and primitive buffers and reuses them: after the first
-//! frame nothing is allocated. Geometry in front of [`RenderOptions::near_mm`] is clipped.
+//! frame nothing is allocated. [`Renderer::render_hand_add`] draws a further hand (right or
+//! mirrored left) into the same z-buffer without clearing it, for frames with two hands. Geometry in front of [`RenderOptions::near_mm`] is clipped.
 
 use crate::error::{Result, SynthError};
+use crate::two_hands::Handedness;
 use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_hand::fkine::Joints;
 use kinehand_hand::joints::{Finger, Joint};
@@ -1037,6 +1039,34 @@ impl Renderer {
         &self.capsules
     }
 
+    /// The palm border capsules of the last rendered hand (a sub-slice of
+    /// [`Renderer::capsules`]: the hull edges of the palm polygon, radius the palm's half
+    /// thickness), for callers that need the palm's extent.
+    pub fn palm_capsules(&self) -> &[Capsule] {
+        let n = self.capsules.len();
+        let forearm = if self.forearm_end.is_some() {
+            self.options.forearm_segments
+        } else {
+            0
+        };
+        &self.capsules[15.min(n)..n.saturating_sub(forearm).max(15.min(n))]
+    }
+
+    /// Build the primitives of a hand (see [`Renderer::render_hand_add`]) without drawing
+    /// them: [`Renderer::capsules`] and [`Renderer::forearm_end`] then describe it, the image
+    /// is unchanged. For geometric checks such as whether two hands touch.
+    pub fn build_hand(
+        &mut self,
+        joints: &Joints,
+        shape: &HandShape,
+        arm: &ArmPose,
+        handedness: Handedness,
+    ) -> Result<&[Capsule]> {
+        let dims = dims_of(shape)?;
+        self.build(joints, &dims, arm, handedness == Handedness::Left)?;
+        Ok(&self.capsules)
+    }
+
     /// The far end of the last rendered forearm (the elbow side), if one was drawn.
     pub fn forearm_end(&self) -> Option<Vector3<f64>> {
         self.forearm_end
@@ -1073,8 +1103,37 @@ impl Renderer {
         dims: &HandDimensions,
         arm: &ArmPose,
     ) -> Result<&DepthImage> {
-        self.build(joints, dims, arm)?;
-        self.rasterize();
+        self.build(joints, dims, arm, false)?;
+        self.rasterize(true);
+        Ok(&self.image)
+    }
+
+    /// Set every pixel of the image to 0 (before [`Renderer::render_hand_add`]).
+    pub fn clear(&mut self) {
+        self.image.clear();
+    }
+
+    /// Draw one more hand into the image without clearing it, the nearest surface winning
+    /// per pixel, so several hands share one z-buffer (and occlude each other). `joints` are
+    /// the hand's camera-frame joints: for a [`Handedness::Left`] hand the mirror image
+    /// ([`crate::two_hands::mirror_joints`]) of a right hand's FKINE. The hand-base frame of
+    /// mirrored joints is a proper rotation whose z axis is the mirror of the right hand's
+    /// *negated* (x × y flips under a reflection), so for a left hand the forearm's z
+    /// component in the hand frame is negated too: the forearm is then exactly the mirror
+    /// of the right hand's. The palm slab and the capsules are mirrored exactly as they are
+    /// (the slab uses both faces and orients its sides by the centroid). The row spans
+    /// grow to hold the new hand; [`Renderer::capsules`] and [`Renderer::forearm_end`]
+    /// describe the hand drawn last.
+    pub fn render_hand_add(
+        &mut self,
+        joints: &Joints,
+        shape: &HandShape,
+        arm: &ArmPose,
+        handedness: Handedness,
+    ) -> Result<&DepthImage> {
+        let dims = dims_of(shape)?;
+        self.build(joints, &dims, arm, handedness == Handedness::Left)?;
+        self.rasterize(false);
         Ok(&self.image)
     }
 
@@ -1096,7 +1155,15 @@ impl Renderer {
         Ok(self.image.to_frame())
     }
 
-    fn build(&mut self, joints: &Joints, dims: &HandDimensions, arm: &ArmPose) -> Result<()> {
+    /// The primitives of one hand; `mirrored`: the joints are a left hand's (see
+    /// [`Renderer::render_hand_add`]).
+    fn build(
+        &mut self,
+        joints: &Joints,
+        dims: &HandDimensions,
+        arm: &ArmPose,
+        mirrored: bool,
+    ) -> Result<()> {
         for (i, j) in joints.iter().enumerate() {
             if !j.iter().all(|v| v.is_finite()) {
                 return Err(SynthError::NonFiniteJoint { joint: i });
@@ -1182,7 +1249,11 @@ impl Renderer {
 
         // Forearm.
         if self.options.forearm {
-            let dir = r * arm.forearm_direction_hand();
+            let mut dir_hand = arm.forearm_direction_hand();
+            if mirrored {
+                dir_hand.z = -dir_hand.z;
+            }
+            let dir = r * dir_hand;
             let w = joints[Joint::W.index()];
             let n = self.options.forearm_segments;
             let r0 = dims.forearm_wrist_radius_mm;
@@ -1297,9 +1368,12 @@ impl Renderer {
         })
     }
 
-    fn rasterize(&mut self) {
+    /// Draw the built primitives; `clear`: start from an empty image, else add to it.
+    fn rasterize(&mut self, clear: bool) {
         let img = &mut self.image;
-        img.clear();
+        if clear {
+            img.clear();
+        }
         self.face_inner.clear();
         self.face_inner.resize(img.height(), [0, 0]);
         if let Some(s) = &self.slab {
@@ -1315,6 +1389,18 @@ impl Renderer {
         }
         img.update_roi();
     }
+}
+
+/// The volumes of a shape's size; an error for a shape without a positive bone length.
+fn dims_of(shape: &HandShape) -> Result<HandDimensions> {
+    let size = hand_size(shape);
+    if !(size.is_finite() && size > 0.0) {
+        return Err(SynthError::InvalidOption {
+            name: "shape",
+            reason: "the total bone length must be finite and > 0",
+        });
+    }
+    Ok(HandDimensions::typical_adult().scaled(size))
 }
 
 /// The nearest the rendered forearm's surface comes to the camera (depth, mm).

@@ -37,6 +37,10 @@ pub(crate) mod stream {
     pub const POSE: u64 = 0x504F_5345;
     pub const NOISE: u64 = 0x004E_4F49_5345;
     pub const BACKGROUND: u64 = 0x4241_434B;
+    /// The placement of two hands relative to each other ([`crate::two_hands`]).
+    pub const TWO_HANDS: u64 = 0x0032_4841_4E44;
+    /// The frame seed of the second hand of a two-hand frame.
+    pub const SECOND_HAND: u64 = 0x0032_4E44;
 }
 
 /// xoshiro256++: fast, small state, good statistical quality; not cryptographic.

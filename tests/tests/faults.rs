@@ -360,7 +360,16 @@ fn a_model_that_fails_at_batch_above_one_fails_only_those_batches() {
     let mut svc = service_with(
         &prefix,
         &faulty_model("batch"),
-        &["--latency-budget-ms", "30000", "--workers", "1"],
+        // One crop per frame (a declared right hand, no handedness estimate, one hand): the
+        // batch sizes are the frames'.
+        &[
+            "--latency-budget-ms",
+            "30000",
+            "--workers",
+            "1",
+            "--right-hands",
+            "0",
+        ],
         &[],
     );
     let consumer = Consumer::new(&prefix, 0).expect("consumer");

@@ -957,3 +957,83 @@ fn a_stored_shape_is_used_from_the_first_frame_and_openxr_joints_follow_the_resu
     }
     std::fs::remove_dir_all(&dir).unwrap();
 }
+
+#[test]
+fn a_left_hand_is_the_right_hand_model_on_the_mirrored_frame_mirrored_back() {
+    let _turn = serial();
+    let prefix = unique_prefix("svc-mirror");
+    // Stream 0 declared right, stream 1 left; one worker at batch 1, no lock-in: each frame's
+    // pose comes from the cascade alone.
+    let _svc = service(
+        &prefix,
+        &[
+            "--streams",
+            "0,1",
+            "--right-hands",
+            "0",
+            "--left-hands",
+            "1",
+            "--workers",
+            "1",
+            "--max-batch",
+            "1",
+            "--lock-shape-after",
+            "0",
+            "--latency-budget-ms",
+            "30000",
+        ],
+    );
+    let (c0, c1) = (
+        Consumer::new(&prefix, 0).expect("consumer 0"),
+        Consumer::new(&prefix, 1).expect("consumer 1"),
+    );
+    // The principal point on the middle column, so u → W−1−u is the camera's x → −x.
+    let k = Intrinsics::new(K.0, K.1, (f64::from(W) - 1.0) / 2.0, K.3);
+    let make = |stream| {
+        Producer::builder(&prefix)
+            .stream(stream)
+            .max_size(W, H)
+            .intrinsics(k)
+            .create()
+            .expect("producer")
+    };
+    let (mut p0, mut p1) = (make(0), make(1));
+    const N: u64 = 5;
+    let send = |p: &mut Producer, i: u64, mirrored: bool| {
+        let mut frame = p.loan(W, H).expect("loan");
+        render(frame.pixels_mut(), i);
+        if mirrored {
+            for row in frame.pixels_mut().chunks_exact_mut(W as usize) {
+                row.reverse();
+            }
+        }
+        frame.set_tag(i);
+        p.send(frame).expect("send")
+    };
+    let right = exchange(&c0, N, 1, |i| send(&mut p0, i, false));
+    let left = exchange(&c1, N, 1, |i| send(&mut p1, i, true));
+    let mut worst = 0.0f32;
+    for (r, l) in right.iter().zip(&left) {
+        assert_eq!((r.status, l.status), (Status::OK, Status::OK), "{r:?}");
+        assert_eq!(r.hands().count(), 1);
+        assert_eq!(
+            (r.handedness, r.handedness_source),
+            (Handedness::RIGHT, HandednessSource::CONFIG)
+        );
+        assert_eq!(
+            (l.handedness, l.handedness_source, l.handedness_confidence),
+            (Handedness::LEFT, HandednessSource::CONFIG, 1.0)
+        );
+        for (a, b) in r.joints.iter().zip(&l.joints) {
+            let d = [a[0] + b[0], a[1] - b[1], a[2] - b[2]];
+            worst = worst.max(d.iter().fold(0.0f32, |m, v| m.max(v.abs())));
+        }
+        assert_eq!(
+            r.params, l.params,
+            "frame {}: Λ of the mirror image is the right hand's",
+            r.sequence
+        );
+    }
+    // The left stream's joints are the right stream's with x negated (float rounding only).
+    assert!(worst < 0.05, "mirrored joints differ by up to {worst} mm");
+}

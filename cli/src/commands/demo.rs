@@ -8,7 +8,7 @@
 use crate::args::{check_rate, check_seconds, SynthLoopArgs};
 use crate::live::{resolve_model, wait_for_service, ServiceArgs, ServiceProcess};
 use crate::live::{stop_on_signals, FrameLoop, FrameSender, Limits, Pace};
-use crate::live::{Recorder, Watcher};
+use crate::live::{HandsTally, Recorder, Watcher};
 use anyhow::{ensure, Context, Result};
 use clap::Args;
 use kinehand_client::prelude::*;
@@ -138,11 +138,16 @@ pub fn run(args: DemoArgs) -> Result<()> {
     let mut watcher = Watcher::new();
     let started = Instant::now();
     let mut snapshots: Vec<PoseResult> = Vec::with_capacity(args.snapshots);
+    let mut hands = HandsTally::default();
+    let several = args.synth.hands > 1 || args.synth.left;
     let mut on_result = |r: &PoseResult| {
         answered.fetch_add(1, Ordering::AcqRel);
+        if let Some(i) = frames.position_of_tag(r.user_tag) {
+            hands.add(r, frames.hand_truths(i));
+        }
         // Snapshot k: the first result with a pose and its error after (k + ½)/n of the run.
         let k = snapshots.len();
-        if k < args.snapshots && r.gt_error().is_some() {
+        if k < args.snapshots && scored(r).is_some() {
             let due = args.seconds * (k as f64 + 0.5) / args.snapshots as f64;
             if started.elapsed().as_secs_f64() >= due {
                 snapshots.push(*r);
@@ -175,6 +180,10 @@ pub fn run(args: DemoArgs) -> Result<()> {
         GRACE.as_secs_f64()
     );
     print!("{}", watcher.total.table(seconds));
+    println!("  {}", hands.details());
+    if !several {
+        println!("  {}", hands.line());
+    }
     if let Some(r) = recorder {
         let path = r.path.clone();
         println!("  {}", r.finish()?.describe(&path));
@@ -198,15 +207,18 @@ pub fn run(args: DemoArgs) -> Result<()> {
         let Some(truth) = frames.truth(i) else {
             continue;
         };
+        let Some((estimate, error)) = scored(r) else {
+            continue;
+        };
         let path = args.out.join(format!("snapshot-{}.png", n + 1));
-        snapshot(&frames, i, truth, &r.joints)
+        snapshot(&frames, i, truth, estimate)
             .save(&path)
             .with_context(|| format!("cannot write {}", path.display()))?;
         println!(
             "wrote {}: frame {} (loop frame {i}), estimate as the skeleton, ground truth as white crosses, mean joint error {:.1} mm",
             path.display(),
             r.sequence,
-            r.gt_error_mm
+            error
         );
     }
     if snapshots.len() < args.snapshots {
@@ -216,7 +228,17 @@ pub fn run(args: DemoArgs) -> Result<()> {
             args.snapshots
         );
     }
+    if several {
+        // The last line: what `--hands 2` is judged by.
+        println!("{}", hands.line());
+    }
     Ok(())
+}
+
+/// The hand of a result the service scored against the frame's ground truth (with two
+/// hands, the labelled one), and its error.
+fn scored(r: &PoseResult) -> Option<(&kinehand_proto::WireJoints, f32)> {
+    r.hands().find_map(|h| h.gt_error_mm.map(|e| (h.joints, e)))
 }
 
 /// A real camera (opened first, so that no camera fails before the service starts).

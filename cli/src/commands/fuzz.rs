@@ -75,6 +75,9 @@ impl Bases {
             background: true,
             motion_fps: 0.0,
             still: false,
+            hands: 1,
+            left: false,
+            pinch: false,
         };
         let lp = FrameLoop::synth(&args)?;
         let k = lp.intrinsics;

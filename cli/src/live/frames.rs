@@ -8,10 +8,13 @@ use kinehand_data::labels::ModelJoints;
 use kinehand_data::readers::{intrinsics_of, ReadError};
 use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_hand::prelude::*;
-use kinehand_proto::{HandHint, WireJoints};
+use kinehand_proto::{HandHint, Handedness, WireJoints};
+use kinehand_synth::two_hands::{
+    centre_of_mass, HandInScene, Handedness as SynthSide, MultiHandFrame,
+};
 use kinehand_synth::{
-    motion, Background, NoiseOptions, RenderOptions, SamplerConfig, SynthConfig, SynthFrame,
-    SynthRng, Synthesizer, Wall,
+    motion, Background, FrameSampler, Gesture, NoiseOptions, RenderOptions, SamplerConfig,
+    SynthConfig, SynthFrame, SynthRng, Synthesizer, Wall,
 };
 use nalgebra::Vector3;
 use std::path::Path;
@@ -27,9 +30,15 @@ struct LoopFrame {
     /// `width × height` pixels of the box, row-major.
     pixels: Vec<u16>,
     truth: Option<WireJoints>,
+    /// The side of the hand `truth` labels (sent with it).
+    truth_side: Handedness,
+    /// A two-hand frame's other hand (kept here for the tools, not sent).
+    other: Option<(Handedness, WireJoints)>,
     tag: u64,
     /// The producer's hint (a recording's frames keep theirs; the others send none).
     hint: HandHint,
+    /// The producer's word on the frame's hand (a recording's frames keep theirs).
+    handedness: Handedness,
 }
 
 /// Frames ready to send, in order.
@@ -80,6 +89,17 @@ impl FrameLoop {
     /// The ground truth of frame `i`.
     pub fn truth(&self, i: usize) -> Option<&WireJoints> {
         self.frames[i].truth.as_ref()
+    }
+
+    /// Every labelled hand of frame `i`: the sent ground truth's, then a two-hand frame's
+    /// other hand.
+    pub fn hand_truths(&self, i: usize) -> impl Iterator<Item = (Handedness, &WireJoints)> {
+        let f = &self.frames[i];
+        f.truth
+            .as_ref()
+            .map(|t| (f.truth_side, t))
+            .into_iter()
+            .chain(f.other.as_ref().map(|(side, t)| (*side, t)))
     }
 
     /// The tag of frame `i` (echoed back in its result's `user_tag`).
@@ -145,8 +165,11 @@ impl FrameLoop {
             height,
             pixels,
             truth,
+            truth_side: Handedness::UNKNOWN,
+            other: None,
             tag,
             hint,
+            handedness: Handedness::UNKNOWN,
         });
     }
 
@@ -159,9 +182,11 @@ impl FrameLoop {
             let dst = (f.v0 + row) * w + f.u0;
             px[dst..dst + f.width].copy_from_slice(&f.pixels[row * f.width..(row + 1) * f.width]);
         }
-        loan.set_tag(f.tag).set_hint(f.hint);
+        loan.set_tag(f.tag)
+            .set_hint(f.hint)
+            .set_handedness(f.handedness);
         if let Some(truth) = &f.truth {
-            loan.set_ground_truth(truth);
+            loan.set_ground_truth_of(truth, f.truth_side);
         }
     }
 
@@ -184,6 +209,15 @@ impl FrameLoop {
             args.seed <= u64::from(u32::MAX) && args.subject < 1000,
             "--seed must fit a subject id (seed·1000 + k) and --subject be below 1000"
         );
+        ensure!(
+            (1..=2).contains(&args.hands),
+            "--hands must be 1 or 2 (got {})",
+            args.hands
+        );
+        ensure!(
+            !(args.left && args.hands == 2),
+            "--left is for one hand (--hands 1)"
+        );
         let started = Instant::now();
         let intrinsics = intrinsics_of(args.camera.into());
         let mut config = SamplerConfig::new(intrinsics);
@@ -195,14 +229,7 @@ impl FrameLoop {
             render: RenderOptions::default(),
             noise: NoiseOptions::default(),
         })?;
-        let keys: Vec<_> = (0..args.key_poses as u64)
-            .map(|k| {
-                let k = if args.still { 0 } else { k };
-                synth
-                    .sampler()
-                    .sample(args.seed, args.subject, args.motion_seed, k)
-            })
-            .collect();
+        let keys = key_poses(args, &config, args.motion_seed)?;
         let model = *synth.sampler().model();
         let background = args.background.then(|| {
             let far = keys
@@ -215,9 +242,12 @@ impl FrameLoop {
                 body: None,
             }
         });
+        let (n, k) = (args.loop_frames, args.key_poses);
+        if args.hands == 2 || args.left {
+            return FrameLoop::synth_hands(args, &mut synth, &keys, background, started);
+        }
         let mut frame = SynthFrame::empty(intrinsics);
         let mut out = FrameLoop::new(intrinsics, 1.0);
-        let (n, k) = (args.loop_frames, args.key_poses);
         for i in 0..n {
             let (from, to, s) = motion::loop_position(i, n, k);
             let (a, b) = (&keys[from], &keys[to]);
@@ -232,6 +262,10 @@ impl FrameLoop {
             ]);
             synth.render_scene_into(&params, &arm, |_, _| background, &mut rng, &mut frame)?;
             out.push(&frame.frame, Some(to_wire(&frame.joints)), i as u64);
+            // The hand model's hand: a right one.
+            if let Some(last) = out.frames.last_mut() {
+                last.truth_side = Handedness::RIGHT;
+            }
         }
         out.motion_fps = (args.motion_fps > 0.0).then_some(args.motion_fps);
         out.description = format!(
@@ -246,6 +280,124 @@ impl FrameLoop {
                 format!("moving through {k} key poses")
             },
             args.motion_seed,
+            intrinsics.width,
+            intrinsics.height,
+            DatasetFormat::from(args.camera).name(),
+            if args.background { ", wall behind" } else { "" },
+            started.elapsed().as_secs_f64()
+        );
+        if let Some(fps) = out.motion_fps {
+            out.description += &format!(", {:.1} s of motion per loop", out.len() as f64 / fps);
+        }
+        Ok(out)
+    }
+
+    /// The loop of `--hands 2` (or of one left hand, `--left`): the right hand moves through
+    /// `keys` as in [`FrameLoop::synth`]; the left hand, the mirror image of the same
+    /// subject's hand, through key poses of its own (motion seed + 1). The pair sits in front
+    /// of the camera's axis at the right hand's depth, the right hand on the image's left (a
+    /// camera facing the user), and their placement cycles smoothly through the three
+    /// layouts of the synth crate: apart (centres 300 mm apart), near (190 mm: a few cm
+    /// between the closest fingers for most poses) and overlapping (110 mm apart sideways,
+    /// the left hand 110 mm nearer the camera, partly hiding the right). Ground truth sent:
+    /// the right hand's, named right; the left hand's is kept for the tools.
+    fn synth_hands(
+        args: &SynthLoopArgs,
+        synth: &mut Synthesizer,
+        keys: &[kinehand_synth::SampledHand],
+        background: Option<Background>,
+        started: Instant,
+    ) -> Result<FrameLoop> {
+        let intrinsics = synth.config().sampler.intrinsics;
+        let left_keys = key_poses(args, &synth.config().sampler, args.motion_seed + 1)?;
+        let model = *synth.sampler().model();
+        let mut frame = MultiHandFrame::empty(intrinsics);
+        let mut out = FrameLoop::new(intrinsics, 1.0);
+        let (n, k) = (args.loop_frames, args.key_poses);
+        // (sideways centre distance, how much nearer the left hand is), mm: apart, near,
+        // overlap, and back to apart.
+        const LAYOUTS: [(f64, f64); 3] = [(300.0, 0.0), (190.0, 0.0), (110.0, 110.0)];
+        for i in 0..n {
+            let (from, to, s) = motion::loop_position(i, n, k);
+            let hand = |keys: &[kinehand_synth::SampledHand], side| HandInScene {
+                params: motion::blend(&keys[from].params, &keys[to].params, s),
+                arm: motion::blend_arm(&keys[from].arm, &keys[to].arm, s),
+                handedness: side,
+            };
+            let mut right = hand(keys, SynthSide::Right);
+            let mut left = hand(&left_keys, SynthSide::Left);
+            let depth = centre_of_mass(&right.joints(&model)).z.clamp(350.0, 550.0);
+            let mut hands = Vec::with_capacity(2);
+            if args.hands == 1 {
+                // One left hand, where the right hand would be alone.
+                let at = centre_of_mass(&right.joints(&model));
+                let c = centre_of_mass(&left.joints(&model));
+                left.translate(&(at - c));
+                hands.push(left);
+            } else {
+                let phase = 3.0 * i as f64 / n as f64;
+                let (a, b) = (
+                    LAYOUTS[phase as usize % 3],
+                    LAYOUTS[(phase as usize + 1) % 3],
+                );
+                let f = phase.fract();
+                let t = f * f * (3.0 - 2.0 * f);
+                let dx = a.0 + (b.0 - a.0) * t;
+                let dz = a.1 + (b.1 - a.1) * t;
+                let anchor = Vector3::new(0.0, 0.0, depth);
+                for (h, target) in [
+                    (&mut right, anchor + Vector3::new(-dx / 2.0, 0.0, 0.0)),
+                    (&mut left, anchor + Vector3::new(dx / 2.0, 0.0, -dz)),
+                ] {
+                    let c = centre_of_mass(&h.joints(&model));
+                    h.translate(&(target - c));
+                }
+                hands.push(right);
+                hands.push(left);
+            }
+            let mut rng = SynthRng::from_parts(&[
+                NOISE_STREAM,
+                args.seed,
+                u64::from(args.subject),
+                args.motion_seed,
+                i as u64,
+            ]);
+            synth.render_hands_scene_into(&hands, |_| background, &mut rng, &mut frame)?;
+            let side = |h: SynthSide| match h {
+                SynthSide::Left => Handedness::LEFT,
+                SynthSide::Right => Handedness::RIGHT,
+            };
+            out.push(
+                &frame.frame,
+                Some(to_wire(&frame.hands[0].joints)),
+                i as u64,
+            );
+            let last = out.frames.last_mut().expect("just pushed");
+            last.truth_side = side(frame.hands[0].handedness);
+            last.other = frame
+                .hands
+                .get(1)
+                .map(|h| (side(h.handedness), to_wire(&h.joints)));
+        }
+        out.motion_fps = (args.motion_fps > 0.0).then_some(args.motion_fps);
+        out.description = format!(
+            "synthetic loop: {n} frames ({} MB) of {} of subject {} (seed {}, k {}) {} (motion seeds {} and {}), {}×{} {} camera{}, rendered in {:.2} s",
+            out.bytes() / 1_000_000,
+            if args.hands == 2 {
+                "both hands (right on the image's left; apart, near, overlapping in turn)"
+            } else {
+                "the left hand"
+            },
+            args.seed * 1000 + u64::from(args.subject),
+            args.seed,
+            args.subject,
+            if args.still {
+                "holding one pose".to_string()
+            } else {
+                format!("moving through {k} key poses")
+            },
+            args.motion_seed,
+            args.motion_seed + 1,
             intrinsics.width,
             intrinsics.height,
             DatasetFormat::from(args.camera).name(),
@@ -417,6 +569,10 @@ impl FrameLoop {
                 header.user_tag,
                 header.hint,
             );
+            if let Some(last) = frames.frames.last_mut() {
+                last.truth_side = header.ground_truth.handedness;
+                last.handedness = header.handedness;
+            }
         }
         let Some(mut frames) = out else {
             bail!(
@@ -447,6 +603,32 @@ impl FrameLoop {
         frames.offsets_ns = Some(offsets);
         Ok(frames)
     }
+}
+
+/// The loop's key poses of `motion_seed`: drawn by the sampler; with `--pinch`, open hands
+/// and pinches in turn (the sampler's gestures).
+fn key_poses(
+    args: &SynthLoopArgs,
+    config: &SamplerConfig,
+    motion_seed: u64,
+) -> Result<Vec<kinehand_synth::SampledHand>> {
+    let only = |g: Gesture| {
+        let mut c = *config;
+        c.gesture_weights = [0.0; Gesture::COUNT];
+        c.gesture_weights[g.index()] = 1.0;
+        FrameSampler::new(c)
+    };
+    let samplers = if args.pinch {
+        [only(Gesture::Open)?, only(Gesture::Pinch)?]
+    } else {
+        [FrameSampler::new(*config)?, FrameSampler::new(*config)?]
+    };
+    Ok((0..args.key_poses as u64)
+        .map(|k| {
+            let k = if args.still { 0 } else { k };
+            samplers[k as usize % 2].sample(args.seed, args.subject, motion_seed, k)
+        })
+        .collect())
 }
 
 fn to_wire(joints: &[Vector3<f64>; 21]) -> WireJoints {

@@ -5,6 +5,7 @@
 
 pub mod device;
 pub mod frames;
+pub mod hands_tally;
 pub mod recorder;
 pub mod sender;
 pub mod service;
@@ -14,6 +15,7 @@ pub mod viewer;
 
 pub use device::send_camera;
 pub use frames::FrameLoop;
+pub use hands_tally::HandsTally;
 pub use recorder::{recording_metadata, Recorder};
 pub use sender::{stop_on_signals, AnswerCounter, FrameSender, Limits, Pace, SendReport};
 pub use service::{cpu_seconds, resolve_model, wait_for_service, ServiceArgs, ServiceProcess};

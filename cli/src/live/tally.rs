@@ -61,12 +61,16 @@ impl Tally {
             self.latency_ns
                 .saturating_record(r.age_ns(received_ns).max(1));
         }
-        if let Some(e) = r.gt_error().filter(|e| e.is_finite()) {
+        // The hand the service scored (with two hands, the labelled one).
+        let scored = r
+            .hands()
+            .find_map(|h| h.gt_error_mm.map(|e| (e, h.confidence)));
+        if let Some((e, confidence)) = scored.filter(|(e, _)| e.is_finite()) {
             self.gt_sum_mm += f64::from(e);
             self.gt_count += 1;
             self.gt_max_mm = self.gt_max_mm.max(e);
-            if r.has_pose == 1 && r.confidence.is_finite() {
-                let bin = (r.confidence.clamp(0.0, 1.0) * CONFIDENCE_BINS as f32).round() as usize;
+            if confidence.is_finite() {
+                let bin = (confidence.clamp(0.0, 1.0) * CONFIDENCE_BINS as f32).round() as usize;
                 let b = &mut self.by_confidence[bin];
                 b.0 += 1;
                 b.1 += f64::from(e);
