@@ -13,8 +13,9 @@
 //! Handedness, per hand: the stream's configuration, else the frame's hint, else estimated.
 //! The estimate runs the right-hand model on the crop as it is and mirrored during a hand's
 //! first [`HANDEDNESS_VOTES`] frames; the run that agrees better with the depth
-//! (`depth_agreement`) is that frame's vote. Two hands of one stream that vote for the same
-//! side are split: the one with the weaker votes takes the other side.
+//! (`depth_agreement`) is that frame's vote, weighed by its margin. Two estimated hands of one
+//! stream are decided together: the one whose summed margin leans further toward right is
+//! the right hand.
 
 use kinehand_proto::{Handedness, HandednessSource, NUM_JOINTS};
 use nalgebra::Vector3;
@@ -27,8 +28,9 @@ pub const ID_KEEP_NS: u64 = 500_000_000;
 pub const MATCH_MM: f64 = 150.0;
 /// Two poses of one frame closer than this are one hand found twice, mm.
 pub const SAME_HAND_MM: f64 = 60.0;
-/// Frames of a new hand run both ways for the handedness estimate.
-pub const HANDEDNESS_VOTES: u32 = 5;
+/// Frames of a new hand run both ways for the handedness estimate (a single frame's vote is
+/// right about two times in three on two-hand frames).
+pub const HANDEDNESS_VOTES: u32 = 10;
 /// A new hand found beside tracked ones must agree with the depth at least this well
 /// (`confidence`), or it is taken for something else (a forearm, the body) and dropped.
 pub const NEW_HAND_MIN_CONFIDENCE: f32 = 0.5;
@@ -271,31 +273,34 @@ impl StreamHands {
         self.split_sides(found, out);
     }
 
-    /// Two estimated hands on one side: the one with fewer agreeing votes takes the other
-    /// side (people show one left and one right hand).
+    /// Two estimated hands of one stream are decided together (people show one left and one
+    /// right hand): the one whose summed margin leans further toward right is the right hand.
+    /// Both hands' evidence counts, so a hand with weak votes of its own is placed by the other.
     fn split_sides(&mut self, found: &[FoundHand], out: &mut [Option<Assigned>]) {
         let est: Vec<usize> = (0..self.tracks.len())
             .filter(|&k| self.tracks[k].source == HandednessSource::ESTIMATED)
             .collect();
-        if est.len() != 2 {
+        let [a, b] = est[..] else {
             return;
-        }
-        let (a, b) = (est[0], est[1]);
-        if self.tracks[a].side != self.tracks[b].side || self.tracks[a].votes == 0 {
-            return;
-        }
-        let margin = |t: &HandTrack| t.margin.abs();
-        let weaker = if margin(&self.tracks[a]) < margin(&self.tracks[b]) {
-            a
-        } else {
-            b
         };
-        let t = &mut self.tracks[weaker];
-        t.side = t.side.other();
-        let (id, side) = (t.id, t.side);
-        for a in out.iter_mut().take(found.len()).flatten() {
-            if a.id == id {
-                a.side = side;
+        if self.tracks[a].votes == 0 || self.tracks[b].votes == 0 {
+            return;
+        }
+        let a_right = self.tracks[a].margin >= self.tracks[b].margin;
+        let sides = if a_right {
+            [Handedness::RIGHT, Handedness::LEFT]
+        } else {
+            [Handedness::LEFT, Handedness::RIGHT]
+        };
+        for (k, side) in [a, b].into_iter().zip(sides) {
+            let t = &mut self.tracks[k];
+            t.side = side;
+            let (id, confidence) = (t.id, t.vote_confidence());
+            for a in out.iter_mut().take(found.len()).flatten() {
+                if a.id == id {
+                    a.side = side;
+                    a.side_confidence = confidence;
+                }
             }
         }
     }
@@ -393,9 +398,10 @@ mod tests {
         assert_eq!(out[0].unwrap().side, Handedness::RIGHT);
         assert_eq!(out[1].unwrap().side, Handedness::LEFT);
         assert_eq!(out[0].unwrap().source, HandednessSource::ESTIMATED);
-        // Votes stop after HANDEDNESS_VOTES: 5 of 5 agree.
-        assert!((out[0].unwrap().side_confidence - 6.0 / 7.0).abs() < 1e-6);
-        // Both voting right: the one with the smaller summed margin is turned left.
+        // Votes stop after HANDEDNESS_VOTES, all agreeing: (V + 1) / (V + 2).
+        let v = HANDEDNESS_VOTES as f32;
+        assert!((out[0].unwrap().side_confidence - (v + 1.0) / (v + 2.0)).abs() < 1e-6);
+        // Both voting right: decided together, the one leaning less toward right is left.
         let mut s = StreamHands::default();
         let mut r2 = found(300.0, None);
         r2.vote = Some(0.05);
