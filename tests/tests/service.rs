@@ -962,13 +962,13 @@ fn a_stored_shape_is_used_from_the_first_frame_and_openxr_joints_follow_the_resu
 fn a_left_hand_is_the_right_hand_model_on_the_mirrored_frame_mirrored_back() {
     let _turn = serial();
     let prefix = unique_prefix("svc-mirror");
-    // Stream 0 declared right, stream 1 left; one worker at batch 1, no lock-in: each frame's
-    // pose comes from the cascade alone.
+    // Stream 0 declared right, stream 1 left, stream 2 neither (its frames say left); one
+    // worker at batch 1, no lock-in: each frame's pose comes from the cascade alone.
     let _svc = service(
         &prefix,
         &[
             "--streams",
-            "0,1",
+            "0,1,2",
             "--right-hands",
             "0",
             "--left-hands",
@@ -983,9 +983,10 @@ fn a_left_hand_is_the_right_hand_model_on_the_mirrored_frame_mirrored_back() {
             "30000",
         ],
     );
-    let (c0, c1) = (
+    let (c0, c1, c2) = (
         Consumer::new(&prefix, 0).expect("consumer 0"),
         Consumer::new(&prefix, 1).expect("consumer 1"),
+        Consumer::new(&prefix, 2).expect("consumer 2"),
     );
     // The principal point on the middle column, so u → W−1−u is the camera's x → −x.
     let k = Intrinsics::new(K.0, K.1, (f64::from(W) - 1.0) / 2.0, K.3);
@@ -997,9 +998,9 @@ fn a_left_hand_is_the_right_hand_model_on_the_mirrored_frame_mirrored_back() {
             .create()
             .expect("producer")
     };
-    let (mut p0, mut p1) = (make(0), make(1));
+    let (mut p0, mut p1, mut p2) = (make(0), make(1), make(2));
     const N: u64 = 5;
-    let send = |p: &mut Producer, i: u64, mirrored: bool| {
+    let send = |p: &mut Producer, i: u64, mirrored: bool, side: Handedness| {
         let mut frame = p.loan(W, H).expect("loan");
         render(frame.pixels_mut(), i);
         if mirrored {
@@ -1007,11 +1008,29 @@ fn a_left_hand_is_the_right_hand_model_on_the_mirrored_frame_mirrored_back() {
                 row.reverse();
             }
         }
-        frame.set_tag(i);
+        frame.set_tag(i).set_handedness(side);
         p.send(frame).expect("send")
     };
-    let right = exchange(&c0, N, 1, |i| send(&mut p0, i, false));
-    let left = exchange(&c1, N, 1, |i| send(&mut p1, i, true));
+    let right = exchange(&c0, N, 1, |i| send(&mut p0, i, false, Handedness::UNKNOWN));
+    let left = exchange(&c1, N, 1, |i| send(&mut p1, i, true, Handedness::UNKNOWN));
+    let hinted = exchange(&c2, N, 1, |i| send(&mut p2, i, true, Handedness::LEFT));
+    for (l, h) in left.iter().zip(&hinted) {
+        assert_eq!(
+            (h.handedness, h.handedness_source, h.handedness_confidence),
+            (Handedness::LEFT, HandednessSource::HINT, 1.0)
+        );
+        // The same mirrored run (libtorch may round the last bit differently between calls).
+        let d = h
+            .joints
+            .iter()
+            .flatten()
+            .zip(l.joints.iter().flatten())
+            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(
+            d < 1e-3,
+            "the frame's word gives the declared stream's pose: {d} mm apart"
+        );
+    }
     let mut worst = 0.0f32;
     for (r, l) in right.iter().zip(&left) {
         assert_eq!((r.status, l.status), (Status::OK, Status::OK), "{r:?}");
@@ -1028,9 +1047,14 @@ fn a_left_hand_is_the_right_hand_model_on_the_mirrored_frame_mirrored_back() {
             let d = [a[0] + b[0], a[1] - b[1], a[2] - b[2]];
             worst = worst.max(d.iter().fold(0.0f32, |m, v| m.max(v.abs())));
         }
-        assert_eq!(
-            r.params, l.params,
-            "frame {}: Λ of the mirror image is the right hand's",
+        let dp = r
+            .params
+            .iter()
+            .zip(&l.params)
+            .fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+        assert!(
+            dp < 1e-3,
+            "frame {}: Λ of the mirror image is the right hand's (up to {dp} apart)",
             r.sequence
         );
     }
