@@ -262,10 +262,6 @@ impl FrameLoop {
             ]);
             synth.render_scene_into(&params, &arm, |_, _| background, &mut rng, &mut frame)?;
             out.push(&frame.frame, Some(to_wire(&frame.joints)), i as u64);
-            // The hand model's hand: a right one.
-            if let Some(last) = out.frames.last_mut() {
-                last.truth_side = Handedness::RIGHT;
-            }
         }
         out.motion_fps = (args.motion_fps > 0.0).then_some(args.motion_fps);
         out.description = format!(

@@ -181,7 +181,7 @@ impl Viewer {
         } else {
             rec.log("world/hands/0", &rerun::Clear::new(true))?;
         }
-        if let Some(e) = r.gt_error() {
+        if let Some(e) = r.hands().find_map(|h| h.gt_error_mm) {
             rec.log("series/error_mm", &rerun::Scalars::single(f64::from(e)))?;
         }
         // The kept frame of this result, if any; older kept frames will get no result now.
