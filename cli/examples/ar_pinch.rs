@@ -83,7 +83,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             h.pending = 0;
             if !h.pinched {
                 h.pinched = true;
-                if let Some(k) = side_index(h.side) {
+                if let Some(k) = h.side.index() {
                     starts[k] += 1;
                 }
                 println!(
@@ -104,14 +104,6 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     }
     println!("pinch events: left {}, right {}", starts[0], starts[1]);
     Ok(())
-}
-
-fn side_index(side: Handedness) -> Option<usize> {
-    match side {
-        Handedness::LEFT => Some(0),
-        Handedness::RIGHT => Some(1),
-        _ => None,
-    }
 }
 
 fn distance(a: &[f32; 3], b: &[f32; 3]) -> f32 {

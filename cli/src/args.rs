@@ -168,6 +168,7 @@ pub fn check_seconds(name: &str, s: f64) -> Result<()> {
 pub enum PopulationArg {
     Adults,
     ChildrenToAdults,
+    All,
 }
 
 impl From<PopulationArg> for Population {
@@ -175,6 +176,7 @@ impl From<PopulationArg> for Population {
         match p {
             PopulationArg::Adults => Population::Adults,
             PopulationArg::ChildrenToAdults => Population::ChildrenToAdults,
+            PopulationArg::All => Population::All,
         }
     }
 }

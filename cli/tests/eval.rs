@@ -375,3 +375,50 @@ fn synth_draws_distinct_poses_per_subject_unless_asked_to_share_them() {
     // Subject 0 is drawn the same way in both.
     assert_eq!(shared[..3], distinct[..3]);
 }
+
+#[test]
+fn synth_records_its_tilt_bound_and_population_and_refuses_a_tilt_beyond_90_degrees() {
+    let dir = tempfile::tempdir().unwrap();
+    let out = dir.path().join("wide");
+    stdout(&kinehand(&[
+        "data",
+        "synth",
+        "--seed",
+        "4",
+        "--subjects",
+        "2",
+        "--frames-per-subject",
+        "2",
+        "--population",
+        "all",
+        "--max-tilt-deg",
+        "75",
+        "--out",
+        out.to_str().unwrap(),
+    ]));
+    let manifest: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("synth.json")).unwrap()).unwrap();
+    assert_eq!(manifest["max_tilt_deg"].as_f64(), Some(75.0));
+    assert_eq!(manifest["population"].as_str(), Some("all"));
+    let o = kinehand(&[
+        "data",
+        "synth",
+        "--seed",
+        "4",
+        "--subjects",
+        "1",
+        "--frames-per-subject",
+        "1",
+        "--max-tilt-deg",
+        "95",
+        "--out",
+        dir.path().join("bad").to_str().unwrap(),
+    ]);
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("--max-tilt-deg 95 must be within 0 to 90 degrees"),
+        "{err}"
+    );
+    assert!(!dir.path().join("bad").join("synth.json").exists());
+}

@@ -72,6 +72,15 @@ impl Handedness {
         }
     }
 
+    /// 0 for the left hand, 1 for the right one (per-side tables), `None` when unknown.
+    pub fn index(self) -> Option<usize> {
+        match self {
+            Handedness::LEFT => Some(0),
+            Handedness::RIGHT => Some(1),
+            _ => None,
+        }
+    }
+
     /// "left", "right" or "unknown".
     pub fn name(self) -> &'static str {
         match self {

@@ -94,3 +94,17 @@ pub const JOINT_NAMES: [&str; NUM_JOINTS] = [
 /// 21 joints in camera millimetres, `[x, y, z]` each, as they go over the wire (the hand
 /// model's own `Joints` are `f64` vectors).
 pub type WireJoints = [[f32; 3]; NUM_JOINTS];
+
+/// The mean Euclidean distance of two joint sets, joint by joint, mm: the error of a pose
+/// against its ground truth.
+pub fn mean_joint_distance(a: &WireJoints, b: &WireJoints) -> f32 {
+    let sum: f32 = a
+        .iter()
+        .zip(b)
+        .map(|(p, q)| {
+            let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
+            (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
+        })
+        .sum();
+    sum / NUM_JOINTS as f32
+}

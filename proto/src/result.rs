@@ -347,16 +347,7 @@ impl PoseResult {
     /// Sets [`PoseResult::gt_error_mm`] to the mean distance of [`PoseResult::joints`] to
     /// `truth` (camera mm) and flags it.
     pub fn set_gt_error(&mut self, truth: &WireJoints) {
-        let sum: f32 = self
-            .joints
-            .iter()
-            .zip(truth)
-            .map(|(a, b)| {
-                let d = [a[0] - b[0], a[1] - b[1], a[2] - b[2]];
-                (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
-            })
-            .sum();
-        self.gt_error_mm = sum / crate::NUM_JOINTS as f32;
+        self.gt_error_mm = crate::mean_joint_distance(&self.joints, truth);
         self.has_gt_error = 1;
     }
 

@@ -49,7 +49,9 @@ pub(crate) struct HandTrack {
     pub joints: [Vector3<f64>; NUM_JOINTS],
     pub side: Handedness,
     pub source: HandednessSource,
-    /// Handedness votes so far (estimated hands): for right, and in all.
+    /// Handedness votes so far (estimated hands): for right, and in all. The side is decided
+    /// by `margin` alone; the counts only say how sure (`vote_confidence`, the result's
+    /// `handedness_confidence`: the share of frames that agreed) and when to stop voting.
     pub votes_right: u32,
     pub votes: u32,
     /// The votes' margins summed: confidence as a right hand minus as a left hand. Its sign

@@ -33,8 +33,8 @@ use kinehand_depth::preprocess::{
 use kinehand_depth::DepthFrame;
 use kinehand_estimator::{Estimate, Estimator, EstimatorError, INPUT_LEN, INPUT_PX};
 use kinehand_proto::{
-    monotonic_ns, GroundTruth, HandPose, Handedness, HandednessSource, Hint, PoseResult, Reason,
-    Status, WireJoints, NUM_JOINTS,
+    mean_joint_distance, monotonic_ns, GroundTruth, HandPose, Handedness, HandednessSource, Hint,
+    PoseResult, Reason, Status, NUM_JOINTS,
 };
 use nalgebra::Vector3;
 use tracing::{error, warn};
@@ -593,7 +593,7 @@ impl Worker {
         poses.sort_by_key(|h| h.hand_id);
         if let Some(truth) = p.ground_truth.get() {
             let side = p.ground_truth.handedness;
-            let error = |h: &HandPose| mean_distance(&h.joints, truth);
+            let error = |h: &HandPose| mean_joint_distance(&h.joints, truth);
             let target = poses
                 .iter()
                 .position(|h| side != Handedness::UNKNOWN && h.handedness == side)
@@ -1121,18 +1121,6 @@ fn mirror_x(joints: &mut [Vector3<f64>; NUM_JOINTS]) {
 }
 
 /// Mean distance of two joint sets, mm.
-fn mean_distance(a: &WireJoints, b: &WireJoints) -> f32 {
-    let sum: f32 = a
-        .iter()
-        .zip(b)
-        .map(|(p, q)| {
-            let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-            (d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
-        })
-        .sum();
-    sum / NUM_JOINTS as f32
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -10,8 +10,9 @@
 //! The factor comes from the [`Population`]: U(0.8, 1.2) for [`Population::Adults`] (148 to
 //! 222 mm, the round-1 sampler, the default), U(0.6, 1.15) for [`Population::ChildrenToAdults`]
 //! (111 to 213 mm: a 3–4-year-old's hand to a 95th-percentile man's; docs/HAND_MODEL.md gives
-//! the anthropometry). [`subject_shape_spread`] puts subject k of n at the k-th of n evenly
-//! spaced factors instead, so a test set spans the whole range, smallest and largest included.
+//! the anthropometry), U(0.6, 1.2) for [`Population::All`] (both). [`subject_shape_spread`]
+//! puts subject k of n at the k-th of n evenly spaced factors instead, so a test set spans the
+//! whole range, smallest and largest included.
 //!
 //! # Poses
 //!
@@ -76,6 +77,9 @@ pub enum Population {
     Adults,
     /// Young children to large adults, 0.6–1.15 × the typical adult.
     ChildrenToAdults,
+    /// Young children to the largest adults, 0.6–1.2 × (both ranges above: training sets
+    /// for a model that must serve every hand, 111–222 mm).
+    All,
 }
 
 impl Population {
@@ -84,14 +88,16 @@ impl Population {
         match self {
             Population::Adults => SUBJECT_SCALE_RANGE,
             Population::ChildrenToAdults => (0.6, 1.15),
+            Population::All => (0.6, SUBJECT_SCALE_RANGE.1),
         }
     }
 
-    /// A short kebab-case name (`adults`, `children-to-adults`).
+    /// A short kebab-case name (`adults`, `children-to-adults`, `all`).
     pub fn name(self) -> &'static str {
         match self {
             Population::Adults => "adults",
             Population::ChildrenToAdults => "children-to-adults",
+            Population::All => "all",
         }
     }
 }

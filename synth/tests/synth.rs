@@ -404,6 +404,70 @@ fn views_show_the_side_they_name() {
 }
 
 #[test]
+fn the_tilt_bound_limits_how_far_the_front_views_turn_from_the_camera() {
+    // rx(α)·ry(β) turns the back normal to a camera z of cos α · cos β, so with |α|, |β| ≤ t
+    // the front views' normal keeps |z| ≥ cos² t.
+    for (deg, some_beyond_deg) in [(35.0f64, None), (75.0, Some(60.0f64))] {
+        let mut config = SamplerConfig::new(Intrinsics::HANDS17);
+        config.max_tilt_rad = deg.to_radians();
+        let sampler = FrameSampler::new(config).unwrap();
+        let floor = deg.to_radians().cos().powi(2) - 1e-9;
+        let mut beyond = 0;
+        for i in 0..600u64 {
+            let h = sampler.sample(1, 0, 8, i);
+            if h.view == ViewKind::Egocentric {
+                continue;
+            }
+            let z = (h.params.base_rotation() * Vector3::z()).z.abs();
+            assert!(z >= floor, "tilt {deg}°: normal z {z}");
+            if let Some(b) = some_beyond_deg {
+                beyond += usize::from(z < b.to_radians().cos());
+            }
+        }
+        if some_beyond_deg.is_some() {
+            assert!(
+                beyond > 20,
+                "{beyond} front views beyond 60° with a 75° bound"
+            );
+        }
+    }
+    let mut config = SamplerConfig::new(Intrinsics::HANDS17);
+    config.max_tilt_rad = 1.6;
+    assert!(
+        FrameSampler::new(config).is_err(),
+        "a tilt beyond 90° is refused"
+    );
+}
+
+#[test]
+fn populations_span_their_scale_ranges() {
+    use kinehand_synth::sampler::{subject_shape_of, Population};
+    let typical = hand_size(&HandShape::typical_adult());
+    for (population, lo, hi) in [
+        (Population::Adults, 0.8, 1.2),
+        (Population::ChildrenToAdults, 0.6, 1.15),
+        (Population::All, 0.6, 1.2),
+    ] {
+        assert_eq!(population.scale_range(), (lo, hi));
+        let sizes: Vec<f64> = (0..400)
+            .map(|k| hand_size(&subject_shape_of(population, 5, k)) / typical)
+            .collect();
+        let (min, max) = sizes
+            .iter()
+            .fold((f64::INFINITY, 0.0f64), |(a, b), &s| (a.min(s), b.max(s)));
+        // Each bone varies by ±6 % around the overall scale.
+        assert!(
+            min >= lo * 0.93 && max <= hi * 1.07,
+            "{population:?} {min:.3}..{max:.3}"
+        );
+        assert!(
+            min < lo + 0.05 && max > hi - 0.05,
+            "{population:?} {min:.3}..{max:.3}"
+        );
+    }
+}
+
+#[test]
 fn nyu_and_icvl_cameras_render_the_same_hand() {
     let shape = subject_shape(0, 1);
     let p = open_hand(&shape, 0.4, false, Vector3::new(10.0, -5.0, 550.0));

@@ -264,27 +264,7 @@ impl FrameLoop {
             out.push(&frame.frame, Some(to_wire(&frame.joints)), i as u64);
         }
         out.motion_fps = (args.motion_fps > 0.0).then_some(args.motion_fps);
-        out.description = format!(
-            "synthetic loop: {n} frames ({} MB) of subject {} (seed {}, k {}) {} (motion seed {}), {}×{} {} camera{}, rendered in {:.2} s",
-            out.bytes() / 1_000_000,
-            args.seed * 1000 + u64::from(args.subject),
-            args.seed,
-            args.subject,
-            if args.still {
-                "holding one pose".to_string()
-            } else {
-                format!("moving through {k} key poses")
-            },
-            args.motion_seed,
-            intrinsics.width,
-            intrinsics.height,
-            DatasetFormat::from(args.camera).name(),
-            if args.background { ", wall behind" } else { "" },
-            started.elapsed().as_secs_f64()
-        );
-        if let Some(fps) = out.motion_fps {
-            out.description += &format!(", {:.1} s of motion per loop", out.len() as f64 / fps);
-        }
+        out.describe_synth(args, "", &format!(" {}", args.motion_seed), started);
         Ok(out)
     }
 
@@ -297,6 +277,33 @@ impl FrameLoop {
     /// between the closest fingers for most poses) and overlapping (110 mm apart sideways,
     /// the left hand 110 mm nearer the camera, partly hiding the right). Ground truth sent:
     /// the right hand's, named right; the left hand's is kept for the tools.
+    /// The description of a synthetic loop: `whose` hands ("" for the one right hand, else
+    /// ending in " of "), its motion seed(s) (`" 3"` or `"s 3 and 4"`).
+    fn describe_synth(&mut self, args: &SynthLoopArgs, whose: &str, seeds: &str, started: Instant) {
+        let k = &self.intrinsics;
+        self.description = format!(
+            "synthetic loop: {} frames ({} MB) of {whose}subject {} (seed {}, k {}) {} (motion seed{seeds}), {}×{} {} camera{}, rendered in {:.2} s",
+            args.loop_frames,
+            self.bytes() / 1_000_000,
+            args.seed * 1000 + u64::from(args.subject),
+            args.seed,
+            args.subject,
+            if args.still {
+                "holding one pose".to_string()
+            } else {
+                format!("moving through {} key poses", args.key_poses)
+            },
+            k.width,
+            k.height,
+            DatasetFormat::from(args.camera).name(),
+            if args.background { ", wall behind" } else { "" },
+            started.elapsed().as_secs_f64()
+        );
+        if let Some(fps) = self.motion_fps {
+            self.description += &format!(", {:.1} s of motion per loop", self.len() as f64 / fps);
+        }
+    }
+
     fn synth_hands(
         args: &SynthLoopArgs,
         synth: &mut Synthesizer,
@@ -376,33 +383,13 @@ impl FrameLoop {
                 .map(|h| (side(h.handedness), to_wire(&h.joints)));
         }
         out.motion_fps = (args.motion_fps > 0.0).then_some(args.motion_fps);
-        out.description = format!(
-            "synthetic loop: {n} frames ({} MB) of {} of subject {} (seed {}, k {}) {} (motion seeds {} and {}), {}×{} {} camera{}, rendered in {:.2} s",
-            out.bytes() / 1_000_000,
-            if args.hands == 2 {
-                "both hands (right on the image's left; apart, near, overlapping in turn)"
-            } else {
-                "the left hand"
-            },
-            args.seed * 1000 + u64::from(args.subject),
-            args.seed,
-            args.subject,
-            if args.still {
-                "holding one pose".to_string()
-            } else {
-                format!("moving through {k} key poses")
-            },
-            args.motion_seed,
-            args.motion_seed + 1,
-            intrinsics.width,
-            intrinsics.height,
-            DatasetFormat::from(args.camera).name(),
-            if args.background { ", wall behind" } else { "" },
-            started.elapsed().as_secs_f64()
-        );
-        if let Some(fps) = out.motion_fps {
-            out.description += &format!(", {:.1} s of motion per loop", out.len() as f64 / fps);
-        }
+        let whose = if args.hands == 2 {
+            "both hands (right on the image's left; apart, near, overlapping in turn) of "
+        } else {
+            "the left hand of "
+        };
+        let seeds = format!("s {} and {}", args.motion_seed, args.motion_seed + 1);
+        out.describe_synth(args, whose, &seeds, started);
         Ok(out)
     }
 

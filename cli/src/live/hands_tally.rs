@@ -1,7 +1,7 @@
 //! `kinehand demo --hands 2` (and `--left`): each labelled hand of the loop matched to the
 //! result's hands, for the per-hand error, the id switches and the handedness.
 
-use kinehand_proto::{Handedness, PoseResult, WireJoints, MAX_HANDS};
+use kinehand_proto::{mean_joint_distance, Handedness, PoseResult, WireJoints, MAX_HANDS};
 
 /// A result hand further than this from a labelled hand (mean joint distance) is not that
 /// hand, mm: an estimate is within a few cm, the other hand tens of cm away.
@@ -27,25 +27,6 @@ pub struct HandsTally {
     side_judged: u64,
 }
 
-fn mean_distance(a: &WireJoints, b: &WireJoints) -> f64 {
-    a.iter()
-        .zip(b)
-        .map(|(p, q)| {
-            let d = [p[0] - q[0], p[1] - q[1], p[2] - q[2]];
-            f64::from(d[0] * d[0] + d[1] * d[1] + d[2] * d[2]).sqrt()
-        })
-        .sum::<f64>()
-        / a.len() as f64
-}
-
-fn side_index(side: Handedness) -> Option<usize> {
-    match side {
-        Handedness::LEFT => Some(0),
-        Handedness::RIGHT => Some(1),
-        _ => None,
-    }
-}
-
 impl HandsTally {
     /// One result against its frame's labelled hands. A labelled hand is matched to the
     /// result hand that, of all one-to-one pairings, gives the least total distance (within
@@ -57,7 +38,7 @@ impl HandsTally {
     ) {
         let truths: Vec<(Handedness, &WireJoints)> = truths.collect();
         for (side, _) in &truths {
-            if let Some(k) = side_index(*side) {
+            if let Some(k) = side.index() {
                 self.sides[k].labelled += 1;
             }
         }
@@ -68,7 +49,12 @@ impl HandsTally {
         // d[t][h]: distance of labelled hand t to result hand h.
         let d: Vec<Vec<f64>> = truths
             .iter()
-            .map(|(_, t)| hands.iter().map(|h| mean_distance(h.joints, t)).collect())
+            .map(|(_, t)| {
+                hands
+                    .iter()
+                    .map(|h| f64::from(mean_joint_distance(h.joints, t)))
+                    .collect()
+            })
             .collect();
         let mut best: Vec<Option<usize>> = vec![None; truths.len()];
         let mut best_cost = f64::INFINITY;
@@ -109,7 +95,7 @@ impl HandsTally {
         }
         for (t, pick) in best.iter().enumerate() {
             let (side, _) = truths[t];
-            let (Some(k), Some(h)) = (side_index(side), pick) else {
+            let (Some(k), Some(h)) = (side.index(), pick) else {
                 continue;
             };
             let hand = &hands[*h];

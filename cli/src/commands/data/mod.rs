@@ -85,14 +85,19 @@ pub struct SynthArgs {
     /// Add a wall and a body behind the hand.
     #[arg(long)]
     background: bool,
-    /// Whose hands: adults (0.8–1.2 × a typical adult hand, 148–222 mm long; the default
-    /// model's data) or children-to-adults (0.6–1.15 ×, 111–213 mm).
+    /// Whose hands: adults (0.8–1.2 × a typical adult hand, 148–222 mm long; round 1's
+    /// data), children-to-adults (0.6–1.15 ×, 111–213 mm) or all (0.6–1.2 ×, 111–222 mm).
     #[arg(long, value_enum, default_value = "adults")]
     population: PopulationArg,
     /// Space the subjects' overall scales evenly over the population's range, smallest and
     /// largest included, instead of drawing them (test sets that span every hand size).
     #[arg(long)]
     spread: bool,
+    /// Largest tilt of the palm-front and back-front views out of the image plane, about
+    /// each image axis, degrees: 35 keeps the palm or back facing the camera (round 1's
+    /// sets); up to 90 adds side-on hands and fingers pointing at the camera.
+    #[arg(long, default_value_t = 35.0)]
+    max_tilt_deg: f64,
     /// Poses and views: distinct for every frame of every subject, or shared (frame i of
     /// every subject has the same pose and view on another hand: round 1's sets, which the
     /// default model's recipe keeps so that its data stay the same).
@@ -132,6 +137,8 @@ struct SynthManifest {
     /// Whose hands (the sampler's population) and whether their scales were spread evenly.
     population: &'static str,
     spread: bool,
+    /// The front views' largest out-of-plane tilt, degrees.
+    max_tilt_deg: f64,
     /// `distinct`: frame i of subject k draws its pose and view as frame k·F + i (F frames
     /// per subject); `shared`: as frame i.
     poses: &'static str,
@@ -234,6 +241,12 @@ fn synth(args: SynthArgs) -> Result<()> {
     if subjects > SUBJECTS_PER_SEED || args.seed > MAX_SEED {
         bail!("--subjects must be at most {SUBJECTS_PER_SEED} and --seed at most {MAX_SEED} (subject ids are seed·1000 + k in an i32)");
     }
+    if !(0.0..=90.0).contains(&args.max_tilt_deg) {
+        bail!(
+            "--max-tilt-deg {} must be within 0 to 90 degrees",
+            args.max_tilt_deg
+        );
+    }
     let intrinsics = intrinsics_of(args.camera.into());
     let mut config = SynthConfig::new(args.seed, intrinsics);
     if args.background {
@@ -241,6 +254,7 @@ fn synth(args: SynthArgs) -> Result<()> {
     }
     config.sampler.population = args.population.into();
     config.sampler.spread_over = args.spread.then_some(subjects);
+    config.sampler.max_tilt_rad = args.max_tilt_deg.to_radians();
     let sampler = FrameSampler::new(config.sampler)?;
     let shapes: Vec<_> = match &given {
         Some(g) => g.iter().map(|frames| frames[0].shape()).collect(),
@@ -313,6 +327,7 @@ fn synth(args: SynthArgs) -> Result<()> {
             None => config.sampler.population.name(),
         },
         spread: args.spread,
+        max_tilt_deg: args.max_tilt_deg,
         poses: args.poses.name(),
         from_fit: args.from_fit.as_ref().map(|p| p.display().to_string()),
         subject_hand_length_mm: shapes
