@@ -268,15 +268,6 @@ impl FrameLoop {
         Ok(out)
     }
 
-    /// The loop of `--hands 2` (or of one left hand, `--left`): the right hand moves through
-    /// `keys` as in [`FrameLoop::synth`]; the left hand, the mirror image of the same
-    /// subject's hand, through key poses of its own (motion seed + 1). The pair sits in front
-    /// of the camera's axis at the right hand's depth, the right hand on the image's left (a
-    /// camera facing the user), and their placement cycles smoothly through the three
-    /// layouts of the synth crate: apart (centres 300 mm apart), near (190 mm: a few cm
-    /// between the closest fingers for most poses) and overlapping (110 mm apart sideways,
-    /// the left hand 110 mm nearer the camera, partly hiding the right). Ground truth sent:
-    /// the right hand's, named right; the left hand's is kept for the tools.
     /// The description of a synthetic loop: `whose` hands ("" for the one right hand, else
     /// ending in " of "), its motion seed(s) (`" 3"` or `"s 3 and 4"`).
     fn describe_synth(&mut self, args: &SynthLoopArgs, whose: &str, seeds: &str, started: Instant) {
@@ -304,6 +295,15 @@ impl FrameLoop {
         }
     }
 
+    /// The loop of `--hands 2` (or of one left hand, `--left`): the right hand moves through
+    /// `keys` as in [`FrameLoop::synth`]; the left hand, the mirror image of the same
+    /// subject's hand, through key poses of its own (motion seed + 1). The pair sits in front
+    /// of the camera's axis at the right hand's depth, the right hand on the image's left (a
+    /// camera facing the user), and their placement cycles smoothly through the three
+    /// layouts of the synth crate: apart (centres 300 mm apart), near (190 mm: a few cm
+    /// between the closest fingers for most poses) and overlapping (110 mm apart sideways,
+    /// the left hand 110 mm nearer the camera, partly hiding the right). Ground truth sent:
+    /// the right hand's, named right; the left hand's is kept for the tools.
     fn synth_hands(
         args: &SynthLoopArgs,
         synth: &mut Synthesizer,
