@@ -1,5 +1,6 @@
 //! Pre-process the tracked synthetic frame of the `depth` bench many times (for profilers:
-//! `valgrind --tool=callgrind` counts instructions whatever else the machine is doing).
+//! `valgrind --tool=callgrind` counts instructions whatever else the machine is doing). The
+//! crop's hash shows whether a change kept it bit-identical.
 //!
 //!     cargo run --release -p kinehand-benches --example preprocess_tracked -- [ITERATIONS]
 
@@ -50,8 +51,12 @@ fn main() {
         sum += f64::from(crop.image[88 * 176 + 88]);
     }
     let dt = start.elapsed().as_secs_f64() / n as f64;
+    // FNV-1a of every value's bits: the same crop gives the same hash.
+    let hash = crop.image.iter().fold(0xcbf2_9ce4_8422_2325u64, |h, v| {
+        (h ^ u64::from(v.to_bits())).wrapping_mul(0x100_0000_01b3)
+    });
     println!(
-        "{n} runs, {:.1} µs per run ({measured} measured pixels, centre {com:?}, checksum {sum:.3})",
+        "{n} runs, {:.1} µs per run ({measured} measured pixels, centre {com:?}, checksum {sum:.3}, crop hash {hash:016x})",
         dt * 1e6
     );
 }

@@ -12,6 +12,9 @@ use crate::depth::DepthFrame;
 use nalgebra::{Rotation3, Vector3};
 use thiserror::Error;
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
+
 #[derive(Debug, Error, PartialEq)]
 #[non_exhaustive]
 pub enum PreprocessError {
@@ -198,6 +201,9 @@ pub struct Preprocessor {
     /// Per window column u: (u − cx)/fx times R_CAM's first column, one array per
     /// coordinate (scratch).
     ray_x: [Vec<f64>; 3],
+    /// Tests: run the portable scan even where the AVX2 kernel could.
+    #[cfg(test)]
+    scalar_only: bool,
 }
 
 impl Preprocessor {
@@ -207,13 +213,15 @@ impl Preprocessor {
             zbuf: ZBuffer::default(),
             median: MedianScratch::default(),
             ray_x: Default::default(),
+            #[cfg(test)]
+            scalar_only: false,
         }
     }
 
     /// Puts a camera pixel that covers several grid cells (far or low-resolution sensors) into
     /// the z-buffer over its whole footprint (`footprint` cells wide, centred on the cube
-    /// point (x, y) mm), so the crop has no holes.
-    fn splat_wide(&mut self, x: f64, y: f64, z: f32, footprint: f64) {
+    /// point (x, y) mm), so the crop has no holes. Returns the box of cells it covered.
+    fn splat_wide(&mut self, x: f64, y: f64, z: f32, footprint: f64) -> CellBox {
         let n = self.cube.size_px;
         let half = self.cube.half_mm();
         let ps_inv = 1.0 / self.cube.pixel_mm();
@@ -232,6 +240,16 @@ impl Preprocessor {
             for i in i0..i1 {
                 self.zbuf.put(i, j, z);
             }
+        }
+        if i0 < i1 && j0 < j1 {
+            CellBox {
+                i0,
+                i1: i1 - 1,
+                j0,
+                j1: j1 - 1,
+            }
+        } else {
+            CellBox::EMPTY
         }
     }
 
@@ -384,97 +402,112 @@ impl Preprocessor {
         Ok(())
     }
 
-    /// Which pixels scan: dispatches to an AVX2 build of [`Preprocessor::scan_pixels`] where
-    /// the CPU has it (the same `f64` operations, no fused multiply-add, so the same bits).
+    /// Puts every pixel of the scan that lies inside the cube into the z-buffer and finds the
+    /// rows' spans; whether any pixel did. On x86-64 with AVX2 (runtime-detected) the
+    /// intrinsics kernel of [`avx2`] runs, else [`Preprocessor::scan_pixels`]: the same `f64`
+    /// operations per pixel, no fused multiply-add, so the same z-buffer to the bit (a test
+    /// compares them).
     fn scan(&mut self, s: &Scan) -> bool {
+        #[cfg(not(test))]
+        let kernel = true;
+        #[cfg(test)]
+        let kernel = !self.scalar_only;
         #[cfg(target_arch = "x86_64")]
-        if std::arch::is_x86_feature_detected!("avx2") {
+        let bbox = if kernel && std::arch::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has AVX2, checked just above.
-            return unsafe { self.scan_pixels_avx2(s) };
+            unsafe { avx2::scan_pixels(self, s) }
+        } else {
+            self.scan_pixels(s)
+        };
+        #[cfg(not(target_arch = "x86_64"))]
+        let bbox = {
+            let _ = kernel;
+            self.scan_pixels(s)
+        };
+        if bbox.is_empty() {
+            return false;
         }
-        self.scan_pixels(s)
+        self.zbuf.find_spans(bbox);
+        true
     }
 
-    #[cfg(target_arch = "x86_64")]
-    #[target_feature(enable = "avx2")]
-    fn scan_pixels_avx2(&mut self, s: &Scan) -> bool {
-        self.scan_pixels(s)
-    }
-
-    /// Puts every pixel of the scan that lies inside the cube into the z-buffer; whether any
-    /// did.
-    #[inline(always)]
-    fn scan_pixels(&mut self, s: &Scan) -> bool {
-        let (half, ps_inv, n, stride, raw_lo, band) =
-            (s.half, s.ps_inv, s.n, s.stride, s.raw_lo, s.band);
-        let mut any = false;
-        // One unsigned compare for the depth band (0, no measurement, falls below it).
-        let in_band = |raw: u16| raw.wrapping_sub(raw_lo) <= band;
-        const BLOCK: usize = 32;
-        for v in (s.v0..=s.v1).step_by(stride) {
+    /// The pixel scan one pixel at a time (the portable build, and the reference of the AVX2
+    /// kernel): every pixel of the scan box in the depth band whose cube point lies inside the
+    /// cube goes into the z-buffer. Returns the box of the cells written (or covered by an
+    /// inside pixel).
+    fn scan_pixels(&mut self, s: &Scan) -> CellBox {
+        let mut bbox = CellBox::EMPTY;
+        let in_band = |raw: u16| raw.wrapping_sub(s.raw_lo) <= s.band;
+        let last = s.n - 1;
+        for v in (s.v0..=s.v1).step_by(s.stride) {
             let row = &s.pixels[v * s.width + s.u0..=v * s.width + s.u1];
             let row_dir = s.r1 * ((v as f64 - s.cy) * s.fy_inv) + s.r2;
-            for (b, block) in row.chunks(BLOCK).enumerate() {
-                // Most of the window is empty or far: test a block at once (vectorized).
-                if !block.iter().fold(false, |acc, &raw| acc | in_band(raw)) {
+            for (du, &raw) in row.iter().enumerate() {
+                if !in_band(raw) || (s.stride > 1 && du % s.stride != 0) {
                     continue;
                 }
-                for (g, group) in block.chunks(LANES).enumerate() {
-                    if !group.iter().fold(false, |acc, &raw| acc | in_band(raw)) {
-                        continue;
-                    }
-                    let base = b * BLOCK + g * LANES;
-                    // The cube point of LANES pixels at once (the same f64 operations per
-                    // pixel as one at a time, so the same bits; the compiler vectorizes it).
-                    let mut raw = [0u16; LANES];
-                    raw[..group.len()].copy_from_slice(group);
-                    let d: [f64; LANES] = std::array::from_fn(|l| f64::from(raw[l]) * s.unit);
-                    let lane = |a: &[f64], dir: f64, rc: f64| -> [f64; LANES] {
-                        let a = &a[base..base + LANES];
-                        std::array::from_fn(|l| (a[l] + dir) * d[l] - rc)
-                    };
-                    let cx = lane(&self.ray_x[0], row_dir.x, s.r_com.x);
-                    let cy = lane(&self.ray_x[1], row_dir.y, s.r_com.y);
-                    let cz = lane(&self.ray_x[2], row_dir.z, s.r_com.z);
-                    // Written as "inside" so that a NaN point is outside.
-                    let inside: [bool; LANES] = std::array::from_fn(|l| {
-                        in_band(raw[l])
-                            & (cx[l].abs() < half)
-                            & (cy[l].abs() < half)
-                            & (cz[l].abs() < half)
-                    });
-                    if !inside.iter().any(|&i| i) {
-                        continue;
-                    }
-                    let z: [f32; LANES] = std::array::from_fn(|l| cz[l] as f32);
-                    let footprint: [f64; LANES] =
-                        std::array::from_fn(|l| d[l] * s.footprint_per_mm);
-                    // Grid cells of all lanes at once (vectorized; used for the lanes inside).
-                    // Inside the cube gx, gy lie in [0, n], so truncating through i32 is
-                    // `as usize`; a point a rounding error below `half` may land on n.
-                    let cell = |c: &[f64; LANES]| -> [usize; LANES] {
-                        std::array::from_fn(|l| {
-                            let g = (c[l] + half) * ps_inv;
-                            (g as i32 as usize).min(n - 1)
-                        })
-                    };
-                    let (gi, gj) = (cell(&cx), cell(&cy));
-                    for l in 0..group.len() {
-                        // (`stride` is 1 for all but close hands: skip the division then)
-                        if !inside[l] || (stride > 1 && (base + l) % stride != 0) {
-                            continue;
-                        }
-                        any = true;
-                        if footprint[l] <= 1.0 {
-                            self.zbuf.put(gi[l], gj[l], z[l]);
-                        } else {
-                            self.splat_wide(cx[l], cy[l], z[l], footprint[l]);
-                        }
-                    }
+                let d = f64::from(raw) * s.unit;
+                let cx = (self.ray_x[0][du] + row_dir.x) * d - s.r_com.x;
+                let cy = (self.ray_x[1][du] + row_dir.y) * d - s.r_com.y;
+                let cz = (self.ray_x[2][du] + row_dir.z) * d - s.r_com.z;
+                // Written as "inside" so that a NaN point is outside.
+                if !((cx.abs() < s.half) & (cy.abs() < s.half) & (cz.abs() < s.half)) {
+                    continue;
+                }
+                // Inside the cube gx, gy lie in [0, n]; a point a rounding error below `half`
+                // may land on n.
+                let cell = |c: f64| (((c + s.half) * s.ps_inv) as usize).min(last);
+                let (gi, gj) = (cell(cx), cell(cy));
+                bbox.add(gi, gj);
+                let footprint = d * s.footprint_per_mm;
+                if footprint > 1.0 {
+                    bbox = bbox.union(self.splat_wide(cx, cy, cz as f32, footprint));
+                } else {
+                    self.zbuf.put(gi, gj, cz as f32);
                 }
             }
         }
-        any
+        bbox
+    }
+}
+
+/// An inclusive box of grid cells, i0..=i1 × j0..=j1 (empty while i0 > i1).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+struct CellBox {
+    i0: usize,
+    i1: usize,
+    j0: usize,
+    j1: usize,
+}
+
+impl CellBox {
+    const EMPTY: CellBox = CellBox {
+        i0: usize::MAX,
+        i1: 0,
+        j0: usize::MAX,
+        j1: 0,
+    };
+
+    fn is_empty(&self) -> bool {
+        self.i0 > self.i1 || self.j0 > self.j1
+    }
+
+    fn add(&mut self, i: usize, j: usize) {
+        *self = self.union(CellBox {
+            i0: i,
+            i1: i,
+            j0: j,
+            j1: j,
+        });
+    }
+
+    fn union(self, o: CellBox) -> CellBox {
+        CellBox {
+            i0: self.i0.min(o.i0),
+            i1: self.i1.max(o.i1),
+            j0: self.j0.min(o.j0),
+            j1: self.j1.max(o.j1),
+        }
     }
 }
 
@@ -541,16 +574,31 @@ impl ZBuffer {
         self.spans.resize(n, (usize::MAX, 0));
     }
 
-    /// Keeps `z` in grid cell (i, j) if it is nearer than what is there (i, j < n).
+    /// Keeps `z` in grid cell (i, j) if it is nearer than what is there (i, j < n). (The
+    /// spans are found after the scan, [`ZBuffer::find_spans`].)
     #[inline(always)]
     fn put(&mut self, i: usize, j: usize, z: f32) {
         let cell = &mut self.cells[(j + 1) * (self.n + 2) + i + 1];
         // Branch-free (a min instruction): several camera pixels land in one cell, in no
         // predictable order. `z` is finite, so this is `if z < cell { cell = z }`.
         *cell = if z < *cell { z } else { *cell };
-        let span = &mut self.spans[j];
-        span.0 = span.0.min(i);
-        span.1 = span.1.max(i);
+    }
+
+    /// Sets each row's span (first and last finite cell) within `bbox`, the box of every cell
+    /// written since the last clear; rows outside it keep their empty span. (Finding them
+    /// afterwards is cheaper than a span update per pixel, which made each pixel wait for
+    /// the last one's store.)
+    fn find_spans(&mut self, bbox: CellBox) {
+        let CellBox { i0, i1, j0, j1 } = bbox;
+        let w = self.n + 2;
+        for j in j0..=j1 {
+            let row = &self.cells[(j + 1) * w + 1 + i0..=(j + 1) * w + 1 + i1];
+            let first = row.iter().position(|&z| z < f32::INFINITY);
+            if let Some(a) = first {
+                let b = row.iter().rposition(|&z| z < f32::INFINITY).unwrap_or(a);
+                self.spans[j] = (i0 + a, i0 + b);
+            }
+        }
     }
 }
 
@@ -743,6 +791,12 @@ mod tests {
                 }
             }
         }
+        zb.find_spans(CellBox {
+            i0: 0,
+            i1: n - 1,
+            j0: 0,
+            j1: n - 1,
+        });
         let mut out = vec![0.0; n * n];
         median3x3(&zb, &mut out, 1.0 / 500.0, &mut MedianScratch::default());
         for j in 0..n {
@@ -847,5 +901,119 @@ mod tests {
         // R_CAM is the identity here, so the wall is the cube's z = 0 plane everywhere.
         let corner = out.image[2 * 176 + 2];
         assert!(corner.abs() < 1e-3, "{corner}");
+    }
+
+    /// A depth image of blobs around `com` (mm) over a far background (even seeds) or a
+    /// slanted wall through `com` (odd seeds), with dropouts and noise, from a seeded
+    /// generator.
+    fn blob_frame(k: Intrinsics, com: &Vector3<f64>, seed: u32) -> DepthFrame {
+        let mut state = seed.wrapping_mul(2_654_435_761).wrapping_add(1);
+        let mut next = move || {
+            state = state.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            state >> 8
+        };
+        let mut f = DepthFrame::empty(k, 1.0);
+        let blobs: Vec<(f64, f64, f64, f64)> = (0..6)
+            .map(|_| {
+                let u = k.cx + k.fx * com.x / com.z + (next() % 200) as f64 - 100.0;
+                let v = k.cy + k.fy * com.y / com.z + (next() % 200) as f64 - 100.0;
+                let r = 8.0 + (next() % 60) as f64;
+                let z = com.z + (next() % 300) as f64 - 150.0;
+                (u, v, r, z)
+            })
+            .collect();
+        let w = k.width as usize;
+        let (uc, vc) = (k.cx + k.fx * com.x / com.z, k.cy + k.fy * com.y / com.z);
+        for (i, p) in f.pixels.iter_mut().enumerate() {
+            let (u, v) = ((i % w) as f64, (i / w) as f64);
+            let noise = (next() % 7) as f64 - 3.0;
+            // Odd seeds: a slanted wall through the centre, across the whole cube.
+            let mut z = if seed % 2 == 0 {
+                1500.0
+            } else {
+                com.z + 0.4 * (u - uc) + 0.2 * (v - vc)
+            } + noise;
+            for &(bu, bv, r, bz) in &blobs {
+                let q = ((u - bu).powi(2) + (v - bv).powi(2)) / (r * r);
+                if q < 1.0 {
+                    z = z.min(bz - 40.0 * (1.0 - q) + noise);
+                }
+            }
+            *p = if next() % 17 == 0 {
+                0
+            } else {
+                z.max(1.0) as u16
+            };
+        }
+        f
+    }
+
+    #[test]
+    fn the_avx2_scan_equals_the_scalar_scan() {
+        // Two cameras (one coarse, where a pixel covers several cells), centres near
+        // (every other pixel scanned), mid and far, on and off the optical axis, and a
+        // window: the kernel's z-buffer, spans and crop equal the portable scan's, bit for bit.
+        let coarse = Intrinsics {
+            fx: 120.0,
+            fy: 120.0,
+            cx: 80.0,
+            cy: 60.0,
+            width: 160,
+            height: 120,
+        };
+        let cases = [
+            (Intrinsics::NYU, Vector3::new(0.0, 0.0, 600.0), None),
+            (Intrinsics::NYU, Vector3::new(150.0, -90.0, 480.0), None),
+            (Intrinsics::NYU, Vector3::new(-40.0, 30.0, 220.0), None),
+            (Intrinsics::HANDS17, Vector3::new(60.0, 20.0, 900.0), None),
+            (coarse, Vector3::new(30.0, -10.0, 700.0), None),
+            (
+                Intrinsics::NYU,
+                Vector3::new(20.0, 10.0, 520.0),
+                Some(PixelWindow {
+                    u0: 250,
+                    u1: 401,
+                    v0: 180,
+                    v1: 333,
+                }),
+            ),
+        ];
+        let mut strides = std::collections::BTreeSet::new();
+        let mut wide = false;
+        for (seed, (k, com, window)) in cases.into_iter().enumerate() {
+            let f = blob_frame(k, &com, seed as u32);
+            let (mut fast, mut plain) = (
+                Preprocessor::new(CubeConfig::default()),
+                Preprocessor::new(CubeConfig::default()),
+            );
+            plain.scalar_only = true;
+            let (mut a, mut b) = (
+                Crop::new(CubeConfig::default()),
+                Crop::new(CubeConfig::default()),
+            );
+            // Twice: the second frame starts from the z-buffer the first one left.
+            for _ in 0..2 {
+                let ra = fast.run_within(&f, &com, window.as_ref(), &mut a);
+                let rb = plain.run_within(&f, &com, window.as_ref(), &mut b);
+                assert_eq!(ra, rb, "case {seed}");
+                assert!(ra.is_ok(), "case {seed}: {ra:?}");
+                let bits = |z: &[f32]| z.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+                assert_eq!(
+                    bits(&fast.zbuf.cells),
+                    bits(&plain.zbuf.cells),
+                    "case {seed}"
+                );
+                assert_eq!(fast.zbuf.spans, plain.zbuf.spans, "case {seed}");
+                assert_eq!(bits(&a.image), bits(&b.image), "case {seed}");
+            }
+            let written = plain.zbuf.cells.iter().filter(|z| z.is_finite()).count();
+            assert!(written > 500, "case {seed}: only {written} cells written");
+            let cells_px = plain.cube.pixel_mm() * k.fx / (com.z + plain.cube.half_mm());
+            strides.insert((cells_px.floor() as usize).max(1));
+            wide |= k.fx / (com.z - plain.cube.half_mm()) * plain.cube.pixel_mm() < 1.0;
+        }
+        // The cases reach the kernel's every path: several strides and a wide footprint.
+        assert!(strides.len() >= 2, "{strides:?}");
+        assert!(wide);
     }
 }
