@@ -60,3 +60,34 @@ def test_the_int8_export_runs_int8_layers_and_gives_a_frame_one_answer_at_any_ba
             alone = q(x[i : i + 1])
             for a, b in zip(batched, alone, strict=True):
                 assert (a[i] - b[0]).abs().max() < 1e-4
+
+
+def test_a_param_net_trained_from_an_export_keeps_its_box_rot_and_scale_nets(trained):
+    from test_cascade import run
+
+    from kinehand_training import from_export
+
+    from_export.main([str(trained / "run"), "--out", str(trained / "from")])
+    run(
+        trained,
+        "param-only",
+        "param=5",
+        [
+            "--stages",
+            "box,rot,scale",
+            "--net",
+            "pcnn",
+            "--aux-net",
+            "pcnn",
+            "--from",
+            str(trained / "from"),
+        ],
+    )
+    mine = torch.load(trained / "param-only" / "checkpoint.pt", weights_only=False)
+    theirs, _ = quantize.rebuild(trained / "run")
+    for k, v in theirs.state_dict().items():
+        if k.split(".")[0] in ("box", "rot", "scale"):
+            assert torch.equal(mine["model"][k], v), k
+    assert mine["mean_bone_sum"] == pytest.approx(
+        json.loads((trained / "run" / "manifest.json").read_text())["mean_bone_sum_mm"]
+    )
