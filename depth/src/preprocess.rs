@@ -546,7 +546,7 @@ struct Scan<'a> {
 #[derive(Debug, Clone, Default)]
 struct ZBuffer {
     n: usize,
-    /// (n + 2)² + LANES cells, grid cell (i, j) at (j + 1)·(n + 2) + i + 1.
+    /// (n + 2)² + SLACK cells, grid cell (i, j) at (j + 1)·(n + 2) + i + 1.
     cells: Vec<f32>,
     /// Per grid row: the first and last column written, or (usize::MAX, 0).
     spans: Vec<(usize, usize)>,
@@ -555,7 +555,7 @@ struct ZBuffer {
 impl ZBuffer {
     fn clear(&mut self, n: usize) {
         let w = n + 2;
-        if self.n == n && self.cells.len() == w * w + LANES && self.spans.len() == n {
+        if self.n == n && self.cells.len() == w * w + SLACK && self.spans.len() == n {
             // Only what the last frame wrote (its spans): a hand covers a small part of the
             // grid, and a whole-buffer fill is 127 KB per frame.
             for (j, span) in self.spans.iter_mut().enumerate() {
@@ -569,7 +569,7 @@ impl ZBuffer {
         }
         self.n = n;
         self.cells.clear();
-        self.cells.resize(w * w + LANES, f32::INFINITY);
+        self.cells.resize(w * w + SLACK, f32::INFINITY);
         self.spans.clear();
         self.spans.resize(n, (usize::MAX, 0));
     }
@@ -616,6 +616,10 @@ struct MedianScratch {
 /// Lanes of the median: eight neighbouring cells at once (one AVX2 register of f32).
 const LANES: usize = 8;
 
+/// +∞ cells past the padded grid: the median's last lanes of a row read up to 2·LANES − 3
+/// cells beyond its last column.
+const SLACK: usize = 2 * LANES;
+
 type Lanes = [f32; LANES];
 
 // The values are finite or +∞, never NaN, so a compare-and-select is an exact min / max.
@@ -654,15 +658,8 @@ fn median3x3(zb: &ZBuffer, out: &mut [f32], scale: f32, scratch: &mut MedianScra
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { median3x3_avx2(zb, out, scale, scratch) };
+        return unsafe { avx2::median3x3(zb, out, scale, scratch) };
     }
-    median3x3_body(zb, out, scale, scratch)
-}
-
-/// [`median3x3`] built for AVX2 (eight lanes in one register; the same operations).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn median3x3_avx2(zb: &ZBuffer, out: &mut [f32], scale: f32, scratch: &mut MedianScratch) {
     median3x3_body(zb, out, scale, scratch)
 }
 
@@ -693,14 +690,16 @@ fn median3x3_body(zb: &ZBuffer, out: &mut [f32], scale: f32, scratch: &mut Media
             &zb.cells[r1..r1 + columns],
             &zb.cells[r2..r2 + columns],
         );
+        // (every column is written below before it is read: grow only)
         for v in [
             &mut scratch.low,
             &mut scratch.mid,
             &mut scratch.high,
             &mut scratch.count,
         ] {
-            v.clear();
-            v.resize(columns, 0.0);
+            if v.len() < columns {
+                v.resize(columns, 0.0);
+            }
         }
         // Sort each column (zipped slices, so the compiler vectorizes the pass).
         let measured = |v: f32| if v < f32::INFINITY { 1.0 } else { 0.0 };
@@ -721,7 +720,10 @@ fn median3x3_body(zb: &ZBuffer, out: &mut [f32], scale: f32, scratch: &mut Media
         }
         for g in 0..groups {
             let k = g * LANES;
-            let lane = |v: &[f32], d: usize| -> Lanes { std::array::from_fn(|l| v[k + d + l]) };
+            // (one bounds check per slice, then a vector load)
+            let lane = |v: &[f32], d: usize| -> Lanes {
+                v[k + d..k + d + LANES].try_into().expect("LANES values")
+            };
             let (l0, l1, l2) = (
                 lane(&scratch.low, 0),
                 lane(&scratch.low, 1),
@@ -799,6 +801,16 @@ mod tests {
         });
         let mut out = vec![0.0; n * n];
         median3x3(&zb, &mut out, 1.0 / 500.0, &mut MedianScratch::default());
+        // The portable build gives the same (where `median3x3` ran the AVX2 one).
+        let mut portable = vec![0.0; n * n];
+        median3x3_body(
+            &zb,
+            &mut portable,
+            1.0 / 500.0,
+            &mut MedianScratch::default(),
+        );
+        let bits = |z: &[f32]| z.iter().map(|v| v.to_bits()).collect::<Vec<_>>();
+        assert_eq!(bits(&out), bits(&portable));
         for j in 0..n {
             for i in 0..n {
                 let mut w: Vec<f32> = Vec::new();

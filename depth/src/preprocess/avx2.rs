@@ -170,3 +170,113 @@ pub(super) unsafe fn scan_pixels(p: &mut Preprocessor, s: &Scan) -> CellBox {
     }
     lanes.union(splats)
 }
+
+/// [`super::median3x3`] on AVX2 intrinsics: eight cells per register, the same min/max
+/// network (exact for values that are finite or +∞), so the same output to the bit
+/// (`the_median_filter_equals_a_naive_one` checks both builds).
+///
+/// # Safety
+/// The CPU must have AVX2.
+#[target_feature(enable = "avx2")]
+pub(super) unsafe fn median3x3(
+    zb: &super::ZBuffer,
+    out: &mut [f32],
+    scale: f32,
+    scratch: &mut super::MedianScratch,
+) {
+    const L: usize = 8;
+    let n = zb.n;
+    let w = n + 2;
+    out[..n * n].fill(1.0);
+    let infinity = _mm256_set1_ps(f32::INFINITY);
+    let one = _mm256_set1_ps(1.0);
+    let minus_one = _mm256_set1_ps(-1.0);
+    let five = _mm256_set1_ps(5.0);
+    let scale = _mm256_set1_ps(scale);
+    for j in 0..n {
+        let (mut lo, mut hi) = (usize::MAX, 0);
+        for &(a, b) in &zb.spans[j.saturating_sub(1)..=(j + 1).min(n - 1)] {
+            lo = lo.min(a);
+            hi = hi.max(b);
+        }
+        if lo > hi {
+            continue;
+        }
+        // As in `median3x3_body`: outputs i0..=end, whole lanes over the +∞ border and slack.
+        let i0 = lo.saturating_sub(1);
+        let end = (hi + 1).min(n - 1);
+        let groups = (end + 1 - i0).div_ceil(L);
+        let columns = groups * L + 2;
+        let sorted = groups * L + L;
+        for v in [
+            &mut scratch.low,
+            &mut scratch.mid,
+            &mut scratch.high,
+            &mut scratch.count,
+        ] {
+            if v.len() < sorted {
+                v.resize(sorted, 0.0);
+            }
+        }
+        let (r0, r1, r2) = (j * w + i0, (j + 1) * w + i0, (j + 2) * w + i0);
+        let measured = |v: __m256| _mm256_and_ps(_mm256_cmp_ps::<_CMP_LT_OQ>(v, infinity), one);
+        // Sort each column: `columns` values, in whole registers (the last one may read up to
+        // L − 1 cells past them: the next row's, or on the last row the z-buffer's slack; those
+        // lanes are never used).
+        for k in (0..columns).step_by(L) {
+            let load = |s: &[f32]| {
+                let lanes: &[f32; L] = s[k..k + L].try_into().expect("L cells");
+                _mm256_loadu_ps(lanes.as_ptr())
+            };
+            let (x, y, z) = (
+                load(&zb.cells[r0..]),
+                load(&zb.cells[r1..]),
+                load(&zb.cells[r2..]),
+            );
+            let (p, q) = (_mm256_min_ps(x, y), _mm256_max_ps(x, y));
+            let low = _mm256_min_ps(p, z);
+            let r = _mm256_max_ps(p, z);
+            let store = |v: &mut [f32], x: __m256| {
+                let lanes: &mut [f32; L] = (&mut v[k..k + L]).try_into().expect("L values");
+                _mm256_storeu_ps(lanes.as_mut_ptr(), x);
+            };
+            store(&mut scratch.low, low);
+            store(&mut scratch.mid, _mm256_min_ps(q, r));
+            store(&mut scratch.high, _mm256_max_ps(q, r));
+            store(
+                &mut scratch.count,
+                _mm256_add_ps(_mm256_add_ps(measured(x), measured(y)), measured(z)),
+            );
+        }
+        for g in 0..groups {
+            let k = g * L;
+            let lane = |v: &[f32], d: usize| {
+                let lanes: &[f32; L] = v[k + d..k + d + L].try_into().expect("L values");
+                _mm256_loadu_ps(lanes.as_ptr())
+            };
+            let med3 = |a: __m256, b: __m256, c: __m256| {
+                _mm256_max_ps(_mm256_min_ps(a, b), _mm256_min_ps(_mm256_max_ps(a, b), c))
+            };
+            let (lw, md, hg, ct) = (&scratch.low, &scratch.mid, &scratch.high, &scratch.count);
+            let low = _mm256_max_ps(_mm256_max_ps(lane(lw, 0), lane(lw, 1)), lane(lw, 2));
+            let mid = med3(lane(md, 0), lane(md, 1), lane(md, 2));
+            let high = _mm256_min_ps(_mm256_min_ps(lane(hg, 0), lane(hg, 1)), lane(hg, 2));
+            let median = med3(low, mid, high);
+            let filled = _mm256_add_ps(_mm256_add_ps(lane(ct, 0), lane(ct, 1)), lane(ct, 2));
+            // clamp(median·scale, −1, 1) where five or more cells are measured, else
+            // background (+1).
+            let value = _mm256_max_ps(_mm256_min_ps(_mm256_mul_ps(median, scale), one), minus_one);
+            let value = _mm256_blendv_ps(one, value, _mm256_cmp_ps::<_CMP_GE_OQ>(filled, five));
+            let i = i0 + k;
+            let lanes = (end + 1 - i).min(L);
+            let row = &mut out[j * n + i..j * n + i + lanes];
+            if let Ok(whole) = <&mut [f32; L]>::try_from(&mut *row) {
+                _mm256_storeu_ps(whole.as_mut_ptr(), value);
+            } else {
+                let mut v = [0f32; L];
+                _mm256_storeu_ps(v.as_mut_ptr(), value);
+                row.copy_from_slice(&v[..lanes]);
+            }
+        }
+    }
+}
