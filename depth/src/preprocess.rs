@@ -584,6 +584,18 @@ impl ZBuffer {
         *cell = if z < *cell { z } else { *cell };
     }
 
+    /// The grid columns i0..=end of row `j` whose 3×3 median can differ from background: the
+    /// spans of rows j − 1..=j + 1, grown by one; `None` when all three are empty.
+    fn median_outputs(&self, j: usize) -> Option<(usize, usize)> {
+        let n = self.n;
+        let (mut lo, mut hi) = (usize::MAX, 0);
+        for &(a, b) in &self.spans[j.saturating_sub(1)..=(j + 1).min(n - 1)] {
+            lo = lo.min(a);
+            hi = hi.max(b);
+        }
+        (lo <= hi).then(|| (lo.saturating_sub(1), (hi + 1).min(n - 1)))
+    }
+
     /// Sets each row's span (first and last finite cell) within `bbox`, the box of every cell
     /// written since the last clear; rows outside it keep their empty span. (Finding them
     /// afterwards is cheaper than a span update per pixel, which made each pixel wait for
@@ -669,18 +681,11 @@ fn median3x3_body(zb: &ZBuffer, out: &mut [f32], scale: f32, scratch: &mut Media
     let w = n + 2;
     out[..n * n].fill(1.0);
     for j in 0..n {
-        let (mut lo, mut hi) = (usize::MAX, 0);
-        for &(a, b) in &zb.spans[j.saturating_sub(1)..=(j + 1).min(n - 1)] {
-            lo = lo.min(a);
-            hi = hi.max(b);
-        }
-        if lo > hi {
+        let Some((i0, end)) = zb.median_outputs(j) else {
             continue;
-        }
-        // Outputs i0..=end (grid columns); window i covers padded columns i..=i+2 of padded
-        // rows j..=j+2 (grid rows j − 1..=j + 1). Whole lanes: the border and slack are +∞.
-        let i0 = lo.saturating_sub(1);
-        let end = (hi + 1).min(n - 1);
+        };
+        // Window i covers padded columns i..=i+2 of padded rows j..=j+2 (grid rows
+        // j − 1..=j + 1). Whole lanes: the border and slack are +∞.
         let outputs = end + 1 - i0;
         let groups = outputs.div_ceil(LANES);
         let columns = groups * LANES + 2;

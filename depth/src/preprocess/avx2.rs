@@ -194,17 +194,10 @@ pub(super) unsafe fn median3x3(
     let five = _mm256_set1_ps(5.0);
     let scale = _mm256_set1_ps(scale);
     for j in 0..n {
-        let (mut lo, mut hi) = (usize::MAX, 0);
-        for &(a, b) in &zb.spans[j.saturating_sub(1)..=(j + 1).min(n - 1)] {
-            lo = lo.min(a);
-            hi = hi.max(b);
-        }
-        if lo > hi {
-            continue;
-        }
         // As in `median3x3_body`: outputs i0..=end, whole lanes over the +∞ border and slack.
-        let i0 = lo.saturating_sub(1);
-        let end = (hi + 1).min(n - 1);
+        let Some((i0, end)) = zb.median_outputs(j) else {
+            continue;
+        };
         let groups = (end + 1 - i0).div_ceil(L);
         let columns = groups * L + 2;
         let sorted = groups * L + L;
