@@ -967,7 +967,7 @@ mod tests {
 
     #[test]
     fn the_avx2_scan_equals_the_scalar_scan() {
-        // Two cameras (one coarse, where a pixel covers several cells), centres near
+        // Three cameras (one coarse, where a pixel covers several cells), centres near
         // (every other pixel scanned), mid and far, on and off the optical axis, and a
         // window: the kernel's z-buffer, spans and crop equal the portable scan's, bit for bit.
         let coarse = Intrinsics {

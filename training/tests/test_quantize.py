@@ -63,8 +63,6 @@ def test_the_int8_export_runs_int8_layers_and_gives_a_frame_one_answer_at_any_ba
 
 
 def test_a_param_net_trained_from_an_export_keeps_its_box_rot_and_scale_nets(trained):
-    from test_cascade import run
-
     from kinehand_training import from_export
 
     from_export.main([str(trained / "run"), "--out", str(trained / "from")])

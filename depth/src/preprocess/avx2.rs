@@ -149,26 +149,26 @@ pub(super) unsafe fn scan_pixels(p: &mut Preprocessor, s: &Scan) -> CellBox {
             }
         }
     }
-    let fold = |v: __m128i, min: bool| {
+    // A lane that saw no inside pixel holds (u32::MAX, 0, …): an empty box, neutral in the union.
+    let per_lane = |v: __m128i| {
         let mut a = [0u32; LANES];
         _mm_storeu_si128(a.as_mut_ptr().cast(), v);
-        let r = if min {
-            a.into_iter().min()
-        } else {
-            a.into_iter().max()
-        };
-        r.unwrap_or(0) as usize
+        a.map(|x| x as usize)
     };
-    let lanes = CellBox {
-        i0: fold(lo_i, true),
-        i1: fold(hi_i, false),
-        j0: fold(lo_j, true),
-        j1: fold(hi_j, false),
-    };
-    if lanes.i0 == u32::MAX as usize {
-        return splats;
-    }
-    lanes.union(splats)
+    let (lo_i, hi_i, lo_j, hi_j) = (
+        per_lane(lo_i),
+        per_lane(hi_i),
+        per_lane(lo_j),
+        per_lane(hi_j),
+    );
+    (0..LANES)
+        .map(|l| CellBox {
+            i0: lo_i[l],
+            i1: hi_i[l],
+            j0: lo_j[l],
+            j1: hi_j[l],
+        })
+        .fold(splats, CellBox::union)
 }
 
 /// [`super::median3x3`] on AVX2 intrinsics: eight cells per register, the same min/max
