@@ -7,6 +7,8 @@
 //!   behind it, the connected region there, and the centre of that region's points near it).
 //!
 //! Buffers live in a [`Localizer`], so nothing is allocated per frame once they have grown.
+//! The automatic search visits at most [`MAX_SEARCH_POINTS`] points (every few pixels of a
+//! larger frame), so its buffers stay within a few MiB whatever frame arrives.
 
 use crate::depth::DepthFrame;
 use nalgebra::Vector3;
@@ -76,24 +78,110 @@ impl Default for LocalizeConfig {
     }
 }
 
+/// The most image points the automatic search and [`Localizer::mark_connected`] visit
+/// (1024×1024, the largest depth cameras' frames): a larger frame is searched on every
+/// `step`-th pixel of every `step`-th row, so the search's buffers (a few bytes a point)
+/// stay bounded whatever frame arrives, and a camera's frame is searched at full resolution.
+pub const MAX_SEARCH_POINTS: usize = 1 << 20;
+
+/// The image points a search visits: every `step`-th pixel of every `step`-th row, each
+/// standing for the `step`×`step` block of pixels it starts.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+struct SearchGrid {
+    w: usize,
+    h: usize,
+    step: usize,
+    frame_w: usize,
+}
+
+impl SearchGrid {
+    fn of(frame: &DepthFrame) -> Result<Self> {
+        let (frame_w, frame_h) = image_size(frame)?;
+        let mut step = 1;
+        while frame_w.div_ceil(step) * frame_h.div_ceil(step) > MAX_SEARCH_POINTS {
+            step += 1;
+        }
+        Ok(SearchGrid {
+            w: frame_w.div_ceil(step),
+            h: frame_h.div_ceil(step),
+            step,
+            frame_w,
+        })
+    }
+
+    fn len(&self) -> usize {
+        self.w * self.h
+    }
+
+    /// Grid point `g`'s frame pixel (u, v).
+    fn uv(&self, g: usize) -> (usize, usize) {
+        ((g % self.w) * self.step, (g / self.w) * self.step)
+    }
+
+    /// Grid point `g`'s index in the frame's pixels.
+    fn pixel(&self, g: usize) -> usize {
+        let (u, v) = self.uv(g);
+        v * self.frame_w + u
+    }
+
+    /// The grid point whose block holds frame pixel (u, v).
+    fn point_of(&self, u: usize, v: usize) -> usize {
+        (v / self.step) * self.w + u / self.step
+    }
+
+    /// `f(g, raw depth)` for every grid point, in order.
+    fn for_each(&self, frame: &DepthFrame, mut f: impl FnMut(usize, u16)) {
+        if self.step == 1 {
+            for (g, &p) in frame.pixels.iter().enumerate() {
+                f(g, p);
+            }
+            return;
+        }
+        let mut g = 0;
+        for gv in 0..self.h {
+            let row = gv * self.step * self.frame_w;
+            for &p in frame.pixels[row..row + self.frame_w]
+                .iter()
+                .step_by(self.step)
+            {
+                f(g, p);
+                g += 1;
+            }
+        }
+    }
+
+    /// Grid point `g` in camera mm.
+    fn xyz(&self, frame: &DepthFrame, g: usize) -> Vector3<f64> {
+        let (u, v) = self.uv(g);
+        let d = f64::from(frame.pixels[v * self.frame_w + u]) * frame.depth_unit_mm;
+        frame.intrinsics.uvd_to_xyz(u as f64, v as f64, d)
+    }
+}
+
 /// Localization with reusable buffers.
 #[derive(Debug, Clone, Default)]
 pub struct Localizer {
     pub config: LocalizeConfig,
     histogram: Vec<u32>,
+    /// The automatic search's grid points: in the band, seeds, visited.
     mask: Vec<u8>,
     stack: Vec<u32>,
     seeds: Vec<u32>,
-    /// The region being flooded and the largest one so far (swapped, never reallocated).
-    points: Vec<Vector3<f64>>,
-    best: Vec<Vector3<f64>>,
-    /// [`Localizer::automatic_beside`]: 1 for the pixels of the hands already found.
+    /// The region being flooded and the largest one so far, as grid points (swapped, never
+    /// reallocated; 4 bytes a point, their camera points are computed when needed).
+    points: Vec<u32>,
+    best: Vec<u32>,
+    /// The grid of the last automatic search.
+    best_grid: SearchGrid,
+    /// [`Localizer::automatic_beside`]: 1 for the grid points of the hands already found.
     taken: Vec<u8>,
+    /// The grid of the last [`Localizer::mark_connected`].
+    taken_grid: SearchGrid,
 }
 
-/// The measured pixel at a joint's projection when it lies within 60 mm in front of to 20 mm
-/// behind the joint (a joint sits behind the hand's surface), as an index.
-fn seed_pixel(frame: &DepthFrame, j: &Vector3<f64>) -> Option<usize> {
+/// The grid point at a joint's projection when its measured depth lies within 60 mm in front
+/// of to 20 mm behind the joint (a joint sits behind the hand's surface).
+fn seed_point(frame: &DepthFrame, grid: &SearchGrid, j: &Vector3<f64>) -> Option<usize> {
     if !(j.iter().all(|v| v.is_finite()) && j.z > 1.0) {
         return None;
     }
@@ -103,10 +191,10 @@ fn seed_pixel(frame: &DepthFrame, j: &Vector3<f64>) -> Option<usize> {
     if u < 0.0 || v < 0.0 || u >= w as f64 || v >= h as f64 {
         return None;
     }
-    let i = v as usize * w + u as usize;
-    let p = *frame.pixels.get(i)?;
+    let g = grid.point_of(u as usize, v as usize);
+    let p = *frame.pixels.get(grid.pixel(g))?;
     let d = f64::from(p) * frame.depth_unit_mm;
-    (p != 0 && d >= j.z - 60.0 && d <= j.z + 20.0).then_some(i)
+    (p != 0 && d >= j.z - 60.0 && d <= j.z + 20.0).then_some(g)
 }
 
 /// The frame's width and height; an empty image is an error (clamping into it would panic).
@@ -276,16 +364,17 @@ impl Localizer {
     /// The share of the last automatic search's region (its points in the depth band around
     /// the nearest object) that lies further than twice the hand radius from `centre`: near 0
     /// for a hand on its own, near 1 for a wall or a body (what a search for another hand must
-    /// not take for one).
-    pub fn spread_beyond_hand(&self, centre: &Vector3<f64>) -> f64 {
-        if self.best.is_empty() {
+    /// not take for one). `frame` is the frame that search ran on.
+    pub fn spread_beyond_hand(&self, frame: &DepthFrame, centre: &Vector3<f64>) -> f64 {
+        if self.best.is_empty() || SearchGrid::of(frame).ok() != Some(self.best_grid) {
             return 1.0;
         }
         let r2 = (2.0 * self.config.hand_radius_mm).powi(2);
+        let grid = self.best_grid;
         let far = self
             .best
             .iter()
-            .filter(|p| (*p - centre).norm_squared() > r2)
+            .filter(|&&g| (grid.xyz(frame, g as usize) - centre).norm_squared() > r2)
             .count();
         far as f64 / self.best.len() as f64
     }
@@ -314,37 +403,40 @@ impl Localizer {
         found
     }
 
-    /// Marks the pixels connected to `hands` as [`Localizer::automatic_beside`] describes;
-    /// [`Localizer::marked`] reads them.
+    /// Marks the pixels connected to `hands` as [`Localizer::automatic_beside`] describes
+    /// (on the search grid: a frame of more than [`MAX_SEARCH_POINTS`] pixels is marked on
+    /// every few pixels); [`Localizer::marked`] reads them.
     pub fn mark_connected(
         &mut self,
         frame: &DepthFrame,
         hands: &[&[Vector3<f64>]],
         step_mm: f64,
     ) -> Result<()> {
-        let (w, h) = image_size(frame)?;
+        let grid = SearchGrid::of(frame)?;
+        let (w, h) = (grid.w, grid.h);
         let unit = frame.depth_unit_mm;
         let mut taken = std::mem::take(&mut self.taken);
         taken.clear();
-        taken.resize(w * h, 0);
+        taken.resize(grid.len(), 0);
+        self.taken_grid = grid;
         self.stack.clear();
         for joints in hands {
             for j in joints.iter() {
-                let Some(i) = seed_pixel(frame, j) else {
+                let Some(g) = seed_point(frame, &grid, j) else {
                     continue;
                 };
-                if taken[i] == 0 {
-                    taken[i] = 1;
-                    self.stack.push(i as u32);
+                if taken[g] == 0 {
+                    taken[g] = 1;
+                    self.stack.push(g as u32);
                 }
             }
         }
         while let Some(i) = self.stack.pop() {
             let i = i as usize;
             let (u, v) = (i % w, i / w);
-            let d = f64::from(frame.pixels[i]) * unit;
+            let d = f64::from(frame.pixels[grid.pixel(i)]) * unit;
             let mut visit = |j: usize| {
-                let p = frame.pixels[j];
+                let p = frame.pixels[grid.pixel(j)];
                 if taken[j] == 0 && p != 0 && (f64::from(p) * unit - d).abs() <= step_mm {
                     taken[j] = 1;
                     self.stack.push(j as u32);
@@ -367,44 +459,60 @@ impl Localizer {
         Ok(())
     }
 
-    /// The mask of the last [`Localizer::mark_connected`]: 1 for a marked pixel.
-    pub fn marked(&self) -> &[u8] {
-        &self.taken
+    /// The mask of the last [`Localizer::mark_connected`], 1 for a marked point: one entry
+    /// per pixel for a frame of at most [`MAX_SEARCH_POINTS`] pixels, else `None` (marked on
+    /// a coarser grid, see [`Localizer::marked_at`]).
+    pub fn marked(&self) -> Option<&[u8]> {
+        (self.taken_grid.step == 1).then_some(&self.taken[..])
+    }
+
+    /// Whether the last [`Localizer::mark_connected`] marked pixel (u, v) (its grid point).
+    pub fn marked_at(&self, u: usize, v: usize) -> bool {
+        let g = &self.taken_grid;
+        u < g.frame_w && self.taken.get(g.point_of(u, v)).is_some_and(|&m| m != 0)
     }
 
     /// Whether any of `joints` seeds a pixel the last [`Localizer::mark_connected`] marked
     /// (the hands marked and these joints' hand are one region: they touch).
     pub fn marked_reaches(&self, frame: &DepthFrame, joints: &[Vector3<f64>]) -> bool {
-        joints
-            .iter()
-            .filter_map(|j| seed_pixel(frame, j))
-            .any(|i| self.taken.get(i).is_some_and(|&m| m != 0))
+        SearchGrid::of(frame).ok() == Some(self.taken_grid)
+            && joints
+                .iter()
+                .filter_map(|j| seed_point(frame, &self.taken_grid, j))
+                .any(|g| self.taken.get(g).is_some_and(|&m| m != 0))
     }
 
-    /// Automatic, with the pixels where `skip` is non-zero left out.
+    /// Automatic, with the grid points where `skip` is non-zero left out.
     fn automatic_masked(
         &mut self,
         frame: &DepthFrame,
         skip: Option<&[u8]>,
     ) -> Result<Vector3<f64>> {
-        let (w, h) = image_size(frame)?;
+        let grid = SearchGrid::of(frame)?;
+        let (w, h) = (grid.w, grid.h);
         let unit = frame.depth_unit_mm;
-        let out = |i: usize, _p: u16| skip.is_some_and(|m| m[i] != 0);
+        let out = |g: usize| skip.is_some_and(|m| m[g] != 0);
         // The nearest depth with support: the smallest raw value d with `min_support_px`
         // pixels in [d, d + 10 mm], from a histogram of the raw values (no sort).
         // The histogram is all zero between calls (each user clears what it filled).
         self.histogram.resize(1 << 16, 0);
         let mut valid = 0usize;
-        for (i, &p) in frame.pixels.iter().enumerate() {
-            if p != 0 && !out(i, p) {
-                self.histogram[p as usize] += 1;
+        let histogram = &mut self.histogram;
+        grid.for_each(frame, |g, p| {
+            if p != 0 && !out(g) {
+                histogram[p as usize] += 1;
                 valid += 1;
             }
-        }
+        });
         if valid == 0 {
             return Err(LocalizeError::EmptyFrame);
         }
-        let need = self.config.min_support_px.min(valid) as u32;
+        // Each grid point stands for step² pixels.
+        let need = self
+            .config
+            .min_support_px
+            .div_ceil(grid.step * grid.step)
+            .min(valid) as u32;
         // At most the whole histogram, whatever the unit (a tiny unit would overflow the sum).
         let window = ((10.0 / unit).round().min(65536.0) as usize).max(1);
         let first = self
@@ -438,29 +546,30 @@ impl Localizer {
         }
         let far = near + self.config.band_mm;
 
-        // Region: 4-connected pixels inside the band, grown from the pixels at the nearest
+        // Region: 4-connected points inside the band, grown from the points at the nearest
         // depth (all seeds, so a noisy hand stays one region).
         self.mask.clear();
-        self.mask.resize(w * h, 0);
+        self.mask.resize(grid.len(), 0);
         self.seeds.clear();
-        for (i, &p) in frame.pixels.iter().enumerate() {
-            if p != 0 && !out(i, p) {
+        let (mask, seeds) = (&mut self.mask, &mut self.seeds);
+        grid.for_each(frame, |g, p| {
+            if p != 0 && !out(g) {
                 let d = f64::from(p) * unit;
                 if d >= near && d <= far {
-                    self.mask[i] = 1;
+                    mask[g] = 1;
                     if d <= near + 10.0 {
-                        self.mask[i] = 2;
-                        self.seeds.push(i as u32);
+                        mask[g] = 2;
+                        seeds.push(g as u32);
                     }
                 }
             }
-        }
+        });
         // Keep the largest seeded component: flood from each seed not yet visited. The
         // buffers are moved out and back (with their capacity), not reallocated.
         let mut best_points = std::mem::take(&mut self.best);
         best_points.clear();
+        self.best_grid = grid;
         let seeds = std::mem::take(&mut self.seeds);
-        let k = frame.intrinsics;
         for &seed in &seeds {
             if self.mask[seed as usize] == 3 {
                 continue;
@@ -470,10 +579,9 @@ impl Localizer {
             self.stack.push(seed);
             self.mask[seed as usize] = 3;
             while let Some(i) = self.stack.pop() {
+                self.points.push(i);
                 let i = i as usize;
                 let (u, v) = (i % w, i / w);
-                let d = f64::from(frame.pixels[i]) * unit;
-                self.points.push(k.uvd_to_xyz(u as f64, v as f64, d));
                 let visit = |j: usize, stack: &mut Vec<u32>, mask: &mut Vec<u8>| {
                     if mask[j] == 1 || mask[j] == 2 {
                         mask[j] = 3;
@@ -506,14 +614,15 @@ impl Localizer {
         // within the hand radius, a few times (the forearm behind stays out).
         let nearest = best_points
             .iter()
+            .map(|&g| grid.xyz(frame, g as usize))
             .min_by(|a, b| a.z.total_cmp(&b.z))
-            .copied()
             .expect("non-empty");
         let r2 = self.config.hand_radius_mm.powi(2);
         let mut c = nearest;
         for _ in 0..10 {
             let (mut sum, mut n) = (Vector3::zeros(), 0usize);
-            for p in &best_points {
+            for &g in &best_points {
+                let p = grid.xyz(frame, g as usize);
                 if (p - c).norm_squared() <= r2 {
                     sum += p;
                     n += 1;
@@ -555,12 +664,13 @@ mod tests {
         let mut loc = Localizer::new(LocalizeConfig::default());
         let c = loc.automatic(&wall).unwrap();
         assert!(
-            loc.spread_beyond_hand(&c) > 0.5,
+            loc.spread_beyond_hand(&wall, &c) > 0.5,
             "{}",
-            loc.spread_beyond_hand(&c)
+            loc.spread_beyond_hand(&wall, &c)
         );
-        let c = loc.automatic(&hand_and_wall()).unwrap();
-        assert_eq!(loc.spread_beyond_hand(&c), 0.0);
+        let hand = hand_and_wall();
+        let c = loc.automatic(&hand).unwrap();
+        assert_eq!(loc.spread_beyond_hand(&hand, &c), 0.0);
     }
 
     #[test]
@@ -719,6 +829,67 @@ mod tests {
     }
 
     #[test]
+    fn a_frame_above_the_search_size_is_searched_on_a_grid_in_bounded_buffers() {
+        // 4096×4096 (16 times the search's points): a wall at 900 mm and a 400×400 px square
+        // "hand" at 500–506 mm.
+        let k = Intrinsics {
+            fx: 2000.0,
+            fy: 2000.0,
+            cx: 2048.0,
+            cy: 2048.0,
+            width: 4096,
+            height: 4096,
+        };
+        let mut f = DepthFrame::empty(k, 1.0);
+        f.pixels.fill(900);
+        for v in 2000..2400 {
+            for u in 1000..1400 {
+                f.pixels[v * 4096 + u] = 500 + ((u + v) % 7) as u16;
+            }
+        }
+        let mut loc = Localizer::default();
+        let c = k.xyz_to_uvd(&loc.automatic(&f).unwrap());
+        // Every 4th pixel of every 4th row: the square's points start at 1000 and 2000, so
+        // their mean is 1.5 px before the square's centre.
+        assert!(
+            (c.x - 1198.0).abs() < 0.01 && (c.y - 2198.0).abs() < 0.01,
+            "{c:?}"
+        );
+        assert!((c.z - 503.0).abs() < 0.5, "{c:?}");
+        let bounded = |l: &Localizer| {
+            [
+                l.mask.capacity(),
+                l.taken.capacity(),
+                l.stack.capacity(),
+                l.seeds.capacity(),
+                l.points.capacity(),
+                l.best.capacity(),
+            ]
+            .into_iter()
+            .all(|n| n <= MAX_SEARCH_POINTS)
+        };
+        assert!(bounded(&loc));
+        // Beside the hand: the whole wall, on the grid too, and it is no hand.
+        let joints = [k.uvd_to_xyz(1200.0, 2200.0, 510.0)];
+        let wall = loc.automatic_beside(&f, &[&joints], 15.0).unwrap();
+        assert!((wall.z - 900.0).abs() < 1e-9, "{wall:?}");
+        assert!(loc.spread_beyond_hand(&f, &wall) > 0.5);
+        assert!(bounded(&loc));
+        // Marked on the grid: no per-pixel mask, each pixel answers by its grid point.
+        assert_eq!(loc.marked(), None);
+        assert!(loc.marked_at(1000, 2000) && loc.marked_at(1399, 2399));
+        assert!(!loc.marked_at(999, 2000) && !loc.marked_at(1400, 2000) && !loc.marked_at(10, 10));
+        assert!(loc.marked_reaches(&f, &joints));
+        // A frame of the search's size is marked pixel by pixel.
+        let small = hand_and_wall();
+        let hand = [small.intrinsics.uvd_to_xyz(160.0, 120.0, 610.0)];
+        loc.mark_connected(&small, &[&hand], 15.0).unwrap();
+        let marked = loc.marked().expect("one entry per pixel");
+        assert_eq!(marked.len(), 320 * 240);
+        assert_eq!(marked.iter().filter(|&&m| m != 0).count(), 40 * 40);
+    }
+
+    #[test]
     fn a_search_beside_a_hand_skips_it_and_what_joins_it_but_finds_another() {
         // A near "hand" at 500 mm with an "arm" sloping away to 560 mm below it, and another
         // hand at 600 mm on the right; a wall at 1000 mm behind everything.
@@ -755,12 +926,16 @@ mod tests {
         );
         let c = k.xyz_to_uvd(&other);
         assert!((c.x - 239.5).abs() < 0.6, "{c:?}");
-        assert_eq!(loc.spread_beyond_hand(&other), 0.0, "a hand-sized region");
+        assert_eq!(
+            loc.spread_beyond_hand(&f, &other),
+            0.0,
+            "a hand-sized region"
+        );
         // Both hands taken: the wall is what is left, and it spreads far beyond a hand.
         let right: Vec<Vector3<f64>> = vec![k.uvd_to_xyz(240.0, 120.0, 610.0)];
         let wall = loc.automatic_beside(&f, &[&joints, &right], 15.0).unwrap();
         assert!((wall.z - 1000.0).abs() < 1.0, "{wall:?}");
-        assert!(loc.spread_beyond_hand(&wall) > 0.5);
+        assert!(loc.spread_beyond_hand(&f, &wall) > 0.5);
         // Joints that land on no measured pixel take nothing: the near hand again.
         let nowhere = vec![k.uvd_to_xyz(300.0, 10.0, 300.0)];
         let again = loc.automatic_beside(&f, &[&nowhere], 15.0).unwrap();

@@ -26,7 +26,9 @@ use std::time::Duration;
 
 use crossbeam_channel::{Receiver, RecvTimeoutError, Sender};
 use kinehand_depth::confidence::depth_agreement;
-use kinehand_depth::localize::{LocalizeConfig, LocalizeError, Localizer, PixelBox};
+use kinehand_depth::localize::{
+    LocalizeConfig, LocalizeError, Localizer, PixelBox, MAX_SEARCH_POINTS,
+};
 use kinehand_depth::preprocess::{
     Crop, CubeConfig, CubeFrame, PixelWindow, PreprocessError, Preprocessor,
 };
@@ -982,11 +984,15 @@ fn find_hands(
                 .mark_connected(frame, &others[..m], CONNECTED_STEP_MM)
                 .is_ok()
             && !b.localizer.marked_reaches(frame, &t.joints);
-        if hide {
-            hide_marked(frame, b.localizer.marked(), &mut b.hidden);
-        }
+        // A frame larger than the search grid has no per-pixel mask: its hands are cropped
+        // as they are.
+        let hidden = hide
+            && b.localizer
+                .marked()
+                .map(|m| hide_marked(frame, m, &mut b.hidden))
+                .is_some();
         let made = crop_tracked(b, frame, t, &hands[..n], track_margin_mm);
-        if hide {
+        if hidden {
             restore_hidden(frame, &mut b.hidden);
         }
         if let Some(com) = made {
@@ -998,7 +1004,9 @@ fn find_hands(
         let centre = b.localizer.automatic(frame);
         return single(b, frame, centre, Source::Automatic);
     }
-    let searched = n < max_hands && search_due;
+    // Another hand is searched for on frames the search sees whole (its crop hides the
+    // tracked hands pixel by pixel, a mask as large as the frame).
+    let searched = n < max_hands && search_due && frame.pixels.len() <= MAX_SEARCH_POINTS;
     if searched {
         let mut tracked: [&[Vector3<f64>]; MAX_HANDS] = [&[]; MAX_HANDS];
         for (dst, t) in tracked.iter_mut().zip(seeds.iter().flatten()) {
@@ -1014,10 +1022,10 @@ fn find_hands(
                 .flatten()
                 .all(|h: &HandSlot| (h.com - com).norm() >= SAME_HAND_MM);
             // A region that spreads far beyond a hand is a wall or a body, not another hand.
-            let hand_sized = b.localizer.spread_beyond_hand(&com) <= MAX_EXTRA_SPREAD;
-            if apart && hand_sized {
+            let hand_sized = b.localizer.spread_beyond_hand(frame, &com) <= MAX_EXTRA_SPREAD;
+            if let (true, true, Some(marked)) = (apart, hand_sized, b.localizer.marked()) {
                 // Its crop without the tracked hands (the region the search left out).
-                hide_marked(frame, b.localizer.marked(), &mut b.hidden);
+                hide_marked(frame, marked, &mut b.hidden);
                 let made = b.preprocessor.run(frame, &com, &mut b.crop).is_ok();
                 restore_hidden(frame, &mut b.hidden);
                 if made {
