@@ -20,6 +20,12 @@ fn depth(c: &mut Criterion) {
     g.bench_function("automatic localization", |b| {
         b.iter(|| localizer.automatic(black_box(&frame)).unwrap())
     });
+    // The service's periodic search for another hand: the labelled hand's connected pixels
+    // (its arm and the body) left out, the nearest object of the rest.
+    let hand = &sample.points[..];
+    g.bench_function("search beside the labelled hand", |b| {
+        b.iter(|| localizer.automatic_beside(black_box(&frame), &[hand], 15.0))
+    });
     g.bench_function("localization from labels", |b| {
         b.iter(|| {
             localizer

@@ -32,6 +32,10 @@ pub enum LocalizeError {
     BadInput,
     #[error("the frame is empty ({width}x{height})")]
     ZeroSize { width: usize, height: usize },
+    #[error(
+        "the frame is {width}x{height}: the automatic search takes at most 65536 pixels a side"
+    )]
+    TooWide { width: usize, height: usize },
 }
 
 pub type Result<T> = std::result::Result<T, LocalizeError>;
@@ -63,6 +67,10 @@ pub struct LocalizeConfig {
     /// are tracked within reach of the sensor: the datasets' hands lie within about 1 m; a
     /// bare wall or room behind is "no hand", not a pose).
     pub max_hand_depth_mm: f64,
+    /// [`Localizer::automatic_beside`] (the periodic search for another hand) visits every
+    /// `search_step`-th pixel of every `search_step`-th row: 2 costs a quarter, and the
+    /// centre it finds moves by about a pixel (tracking refines it from the next frame).
+    pub search_step: usize,
 }
 
 impl Default for LocalizeConfig {
@@ -74,6 +82,7 @@ impl Default for LocalizeConfig {
             min_support_px: 30,
             hand_radius_mm: 110.0,
             max_hand_depth_mm: 2000.0,
+            search_step: 2,
         }
     }
 }
@@ -92,12 +101,22 @@ struct SearchGrid {
     h: usize,
     step: usize,
     frame_w: usize,
+    frame_h: usize,
 }
 
 impl SearchGrid {
-    fn of(frame: &DepthFrame) -> Result<Self> {
+    /// The grid of `frame`: every `min_step`-th pixel, or coarser to stay within
+    /// [`MAX_SEARCH_POINTS`].
+    fn of(frame: &DepthFrame, min_step: usize) -> Result<Self> {
         let (frame_w, frame_h) = image_size(frame)?;
-        let mut step = 1;
+        // Points are packed as two 16-bit coordinates.
+        if frame_w > 1 << 16 || frame_h > 1 << 16 {
+            return Err(LocalizeError::TooWide {
+                width: frame_w,
+                height: frame_h,
+            });
+        }
+        let mut step = min_step.max(1);
         while frame_w.div_ceil(step) * frame_h.div_ceil(step) > MAX_SEARCH_POINTS {
             step += 1;
         }
@@ -106,6 +125,7 @@ impl SearchGrid {
             h: frame_h.div_ceil(step),
             step,
             frame_w,
+            frame_h,
         })
     }
 
@@ -113,18 +133,12 @@ impl SearchGrid {
         self.w * self.h
     }
 
-    /// Grid point `g`'s frame pixel (u, v).
-    fn uv(&self, g: usize) -> (usize, usize) {
-        ((g % self.w) * self.step, (g / self.w) * self.step)
+    /// Grid point (gu, gv)'s index in the frame's pixels.
+    fn pixel(&self, gu: usize, gv: usize) -> usize {
+        gv * self.step * self.frame_w + gu * self.step
     }
 
-    /// Grid point `g`'s index in the frame's pixels.
-    fn pixel(&self, g: usize) -> usize {
-        let (u, v) = self.uv(g);
-        v * self.frame_w + u
-    }
-
-    /// The grid point whose block holds frame pixel (u, v).
+    /// The grid point whose block holds frame pixel (u, v), as its index.
     fn point_of(&self, u: usize, v: usize) -> usize {
         (v / self.step) * self.w + u / self.step
     }
@@ -149,14 +163,29 @@ impl SearchGrid {
             }
         }
     }
-
-    /// Grid point `g` in camera mm.
-    fn xyz(&self, frame: &DepthFrame, g: usize) -> Vector3<f64> {
-        let (u, v) = self.uv(g);
-        let d = f64::from(frame.pixels[v * self.frame_w + u]) * frame.depth_unit_mm;
-        frame.intrinsics.uvd_to_xyz(u as f64, v as f64, d)
-    }
 }
+
+/// Two coordinates below 65536 in one u32 (the floods' stacks and regions: 4 bytes a point,
+/// and no division to find a point's neighbours).
+fn pack(u: usize, v: usize) -> u32 {
+    (v << 16 | u) as u32
+}
+
+fn unpack(q: u32) -> (usize, usize) {
+    ((q & 0xffff) as usize, (q >> 16) as usize)
+}
+
+/// Frame pixel `q` (packed) in camera mm.
+fn pixel_xyz(frame: &DepthFrame, q: u32) -> Vector3<f64> {
+    let (u, v) = unpack(q);
+    let d = f64::from(frame.pixels[v * frame.width() + u]) * frame.depth_unit_mm;
+    frame.intrinsics.uvd_to_xyz(u as f64, v as f64, d)
+}
+
+/// The automatic search keeps the camera points of a region of at most this many points
+/// (6 MiB; a hand with its forearm has tens of thousands), a larger one's are computed
+/// each time they are needed.
+const MAX_CACHED_POINTS: usize = 1 << 18;
 
 /// Localization with reusable buffers.
 #[derive(Debug, Clone, Default)]
@@ -167,10 +196,12 @@ pub struct Localizer {
     mask: Vec<u8>,
     stack: Vec<u32>,
     seeds: Vec<u32>,
-    /// The region being flooded and the largest one so far, as grid points (swapped, never
-    /// reallocated; 4 bytes a point, their camera points are computed when needed).
+    /// The region being flooded and the largest one so far, as packed frame pixels (swapped,
+    /// never reallocated), and the largest one's camera points when it is at most
+    /// [`MAX_CACHED_POINTS`].
     points: Vec<u32>,
     best: Vec<u32>,
+    best_xyz: Vec<Vector3<f64>>,
     /// The grid of the last automatic search.
     best_grid: SearchGrid,
     /// [`Localizer::automatic_beside`]: 1 for the grid points of the hands already found.
@@ -192,7 +223,7 @@ fn seed_point(frame: &DepthFrame, grid: &SearchGrid, j: &Vector3<f64>) -> Option
         return None;
     }
     let g = grid.point_of(u as usize, v as usize);
-    let p = *frame.pixels.get(grid.pixel(g))?;
+    let p = *frame.pixels.get(grid.pixel(g % grid.w, g / grid.w))?;
     let d = f64::from(p) * frame.depth_unit_mm;
     (p != 0 && d >= j.z - 60.0 && d <= j.z + 20.0).then_some(g)
 }
@@ -366,22 +397,27 @@ impl Localizer {
     /// for a hand on its own, near 1 for a wall or a body (what a search for another hand must
     /// not take for one). `frame` is the frame that search ran on.
     pub fn spread_beyond_hand(&self, frame: &DepthFrame, centre: &Vector3<f64>) -> f64 {
-        if self.best.is_empty() || SearchGrid::of(frame).ok() != Some(self.best_grid) {
+        let g = &self.best_grid;
+        if self.best.is_empty() || (frame.width(), frame.height()) != (g.frame_w, g.frame_h) {
             return 1.0;
         }
         let r2 = (2.0 * self.config.hand_radius_mm).powi(2);
-        let grid = self.best_grid;
-        let far = self
-            .best
-            .iter()
-            .filter(|&&g| (grid.xyz(frame, g as usize) - centre).norm_squared() > r2)
-            .count();
+        let beyond = |p: Vector3<f64>| (p - centre).norm_squared() > r2;
+        let far = if self.best_xyz.len() == self.best.len() {
+            self.best_xyz.iter().filter(|&&p| beyond(p)).count()
+        } else {
+            self.best
+                .iter()
+                .filter(|&&q| beyond(pixel_xyz(frame, q)))
+                .count()
+        };
         far as f64 / self.best.len() as f64
     }
 
     /// Automatic: the hand as the closest object.
     pub fn automatic(&mut self, frame: &DepthFrame) -> Result<Vector3<f64>> {
-        self.automatic_masked(frame, None)
+        let grid = SearchGrid::of(frame, 1)?;
+        self.automatic_masked(frame, &grid, None)
     }
 
     /// Automatic, beside the hands already found: every pixel connected to one of `hands`
@@ -396,9 +432,10 @@ impl Localizer {
         hands: &[&[Vector3<f64>]],
         step_mm: f64,
     ) -> Result<Vector3<f64>> {
-        self.mark_connected(frame, hands, step_mm)?;
+        let grid = SearchGrid::of(frame, self.config.search_step)?;
+        self.mark_on(frame, grid, hands, step_mm);
         let taken = std::mem::take(&mut self.taken);
-        let found = self.automatic_masked(frame, Some(&taken));
+        let found = self.automatic_masked(frame, &grid, Some(&taken));
         self.taken = taken;
         found
     }
@@ -412,7 +449,19 @@ impl Localizer {
         hands: &[&[Vector3<f64>]],
         step_mm: f64,
     ) -> Result<()> {
-        let grid = SearchGrid::of(frame)?;
+        let grid = SearchGrid::of(frame, 1)?;
+        self.mark_on(frame, grid, hands, step_mm);
+        Ok(())
+    }
+
+    /// [`Localizer::mark_connected`] on `grid`.
+    fn mark_on(
+        &mut self,
+        frame: &DepthFrame,
+        grid: SearchGrid,
+        hands: &[&[Vector3<f64>]],
+        step_mm: f64,
+    ) {
         let (w, h) = (grid.w, grid.h);
         let unit = frame.depth_unit_mm;
         let mut taken = std::mem::take(&mut self.taken);
@@ -431,39 +480,60 @@ impl Localizer {
                 }
             }
         }
-        while let Some(i) = self.stack.pop() {
-            let i = i as usize;
-            let (u, v) = (i % w, i / w);
-            let d = f64::from(frame.pixels[grid.pixel(i)]) * unit;
-            let mut visit = |j: usize| {
-                let p = frame.pixels[grid.pixel(j)];
+        // The stack holds packed grid coordinates.
+        for q in &mut self.stack {
+            *q = pack(*q as usize % w, *q as usize / w);
+        }
+        let (dx, dy) = (grid.step, grid.step * grid.frame_w);
+        while let Some(q) = self.stack.pop() {
+            let (u, v) = unpack(q);
+            let (i, pi) = (v * w + u, grid.pixel(u, v));
+            let d = f64::from(frame.pixels[pi]) * unit;
+            let mut visit = |j: usize, pj: usize, q: u32| {
+                let p = frame.pixels[pj];
                 if taken[j] == 0 && p != 0 && (f64::from(p) * unit - d).abs() <= step_mm {
                     taken[j] = 1;
-                    self.stack.push(j as u32);
+                    self.stack.push(q);
                 }
             };
             if u > 0 {
-                visit(i - 1);
+                visit(i - 1, pi - dx, q - 1);
             }
             if u + 1 < w {
-                visit(i + 1);
+                visit(i + 1, pi + dx, q + 1);
             }
             if v > 0 {
-                visit(i - w);
+                visit(i - w, pi - dy, q - (1 << 16));
             }
             if v + 1 < h {
-                visit(i + w);
+                visit(i + w, pi + dy, q + (1 << 16));
             }
         }
         self.taken = taken;
-        Ok(())
     }
 
-    /// The mask of the last [`Localizer::mark_connected`], 1 for a marked point: one entry
-    /// per pixel for a frame of at most [`MAX_SEARCH_POINTS`] pixels, else `None` (marked on
-    /// a coarser grid, see [`Localizer::marked_at`]).
-    pub fn marked(&self) -> Option<&[u8]> {
-        (self.taken_grid.step == 1).then_some(&self.taken[..])
+    /// The pixels the last mark covers (each marked grid point's block), as runs of pixel
+    /// indices `f(start, end)`, row by row.
+    pub fn marked_runs(&self, mut f: impl FnMut(usize, usize)) {
+        let g = &self.taken_grid;
+        for gv in 0..g.h.min(self.taken.len() / g.w.max(1)) {
+            let row = &self.taken[gv * g.w..(gv + 1) * g.w];
+            let mut gu = 0;
+            while gu < g.w {
+                if row[gu] == 0 {
+                    gu += 1;
+                    continue;
+                }
+                let first = gu;
+                while gu < g.w && row[gu] != 0 {
+                    gu += 1;
+                }
+                let (u0, u1) = (first * g.step, (gu * g.step).min(g.frame_w));
+                for v in gv * g.step..((gv + 1) * g.step).min(g.frame_h) {
+                    f(v * g.frame_w + u0, v * g.frame_w + u1);
+                }
+            }
+        }
     }
 
     /// Whether the last [`Localizer::mark_connected`] marked pixel (u, v) (its grid point).
@@ -475,7 +545,7 @@ impl Localizer {
     /// Whether any of `joints` seeds a pixel the last [`Localizer::mark_connected`] marked
     /// (the hands marked and these joints' hand are one region: they touch).
     pub fn marked_reaches(&self, frame: &DepthFrame, joints: &[Vector3<f64>]) -> bool {
-        SearchGrid::of(frame).ok() == Some(self.taken_grid)
+        (frame.width(), frame.height()) == (self.taken_grid.frame_w, self.taken_grid.frame_h)
             && joints
                 .iter()
                 .filter_map(|j| seed_point(frame, &self.taken_grid, j))
@@ -486,9 +556,9 @@ impl Localizer {
     fn automatic_masked(
         &mut self,
         frame: &DepthFrame,
+        grid: &SearchGrid,
         skip: Option<&[u8]>,
     ) -> Result<Vector3<f64>> {
-        let grid = SearchGrid::of(frame)?;
         let (w, h) = (grid.w, grid.h);
         let unit = frame.depth_unit_mm;
         let out = |g: usize| skip.is_some_and(|m| m[g] != 0);
@@ -545,6 +615,21 @@ impl Localizer {
             });
         }
         let far = near + self.config.band_mm;
+        // The band [near, far] and the seeds' [near, near + 10 mm] in raw values: the
+        // largest raw value whose depth is within (the depth grows with the raw value).
+        let last_within = |mm: f64| {
+            let within = |r: u32| f64::from(r) * unit <= mm;
+            let mut r = (mm / unit).floor().clamp(0.0, 65535.0) as u32;
+            while r < 65535 && within(r + 1) {
+                r += 1;
+            }
+            while r > 0 && !within(r) {
+                r -= 1;
+            }
+            r as u16
+        };
+        let (band_hi, seed_hi) = (last_within(far), last_within(near + 10.0));
+        let band_lo = near_raw.max(1) as u16;
 
         // Region: 4-connected points inside the band, grown from the points at the nearest
         // depth (all seeds, so a noisy hand stays one region).
@@ -553,14 +638,11 @@ impl Localizer {
         self.seeds.clear();
         let (mask, seeds) = (&mut self.mask, &mut self.seeds);
         grid.for_each(frame, |g, p| {
-            if p != 0 && !out(g) {
-                let d = f64::from(p) * unit;
-                if d >= near && d <= far {
-                    mask[g] = 1;
-                    if d <= near + 10.0 {
-                        mask[g] = 2;
-                        seeds.push(g as u32);
-                    }
+            if p >= band_lo && p <= band_hi && !out(g) {
+                mask[g] = 1;
+                if p <= seed_hi {
+                    mask[g] = 2;
+                    seeds.push(g as u32);
                 }
             }
         });
@@ -568,7 +650,7 @@ impl Localizer {
         // buffers are moved out and back (with their capacity), not reallocated.
         let mut best_points = std::mem::take(&mut self.best);
         best_points.clear();
-        self.best_grid = grid;
+        self.best_grid = *grid;
         let seeds = std::mem::take(&mut self.seeds);
         for &seed in &seeds {
             if self.mask[seed as usize] == 3 {
@@ -576,29 +658,31 @@ impl Localizer {
             }
             self.points.clear();
             self.stack.clear();
-            self.stack.push(seed);
-            self.mask[seed as usize] = 3;
-            while let Some(i) = self.stack.pop() {
-                self.points.push(i);
-                let i = i as usize;
-                let (u, v) = (i % w, i / w);
-                let visit = |j: usize, stack: &mut Vec<u32>, mask: &mut Vec<u8>| {
+            let seed = seed as usize;
+            // Grid coordinates on the stack, the frame pixel's in the region.
+            self.stack.push(pack(seed % w, seed / w));
+            self.mask[seed] = 3;
+            while let Some(q) = self.stack.pop() {
+                let (u, v) = unpack(q);
+                let i = v * w + u;
+                self.points.push(pack(u * grid.step, v * grid.step));
+                let visit = |j: usize, q: u32, stack: &mut Vec<u32>, mask: &mut Vec<u8>| {
                     if mask[j] == 1 || mask[j] == 2 {
                         mask[j] = 3;
-                        stack.push(j as u32);
+                        stack.push(q);
                     }
                 };
                 if u > 0 {
-                    visit(i - 1, &mut self.stack, &mut self.mask);
+                    visit(i - 1, q - 1, &mut self.stack, &mut self.mask);
                 }
                 if u + 1 < w {
-                    visit(i + 1, &mut self.stack, &mut self.mask);
+                    visit(i + 1, q + 1, &mut self.stack, &mut self.mask);
                 }
                 if v > 0 {
-                    visit(i - w, &mut self.stack, &mut self.mask);
+                    visit(i - w, q - (1 << 16), &mut self.stack, &mut self.mask);
                 }
                 if v + 1 < h {
-                    visit(i + w, &mut self.stack, &mut self.mask);
+                    visit(i + w, q + (1 << 16), &mut self.stack, &mut self.mask);
                 }
             }
             if self.points.len() > best_points.len() {
@@ -606,23 +690,36 @@ impl Localizer {
             }
         }
         self.seeds = seeds;
+        self.best_xyz.clear();
         if best_points.is_empty() {
             self.best = best_points;
             return Err(LocalizeError::EmptyFrame);
         }
-        // Centre: start at the region's nearest part and move to the mean of the region's points
-        // within the hand radius, a few times (the forearm behind stays out).
-        let nearest = best_points
-            .iter()
-            .map(|&g| grid.xyz(frame, g as usize))
+        if best_points.len() <= MAX_CACHED_POINTS {
+            self.best_xyz
+                .extend(best_points.iter().map(|&q| pixel_xyz(frame, q)));
+        }
+        let c = if self.best_xyz.is_empty() {
+            self.centre_of(|| best_points.iter().map(|&q| pixel_xyz(frame, q)))
+        } else {
+            self.centre_of(|| self.best_xyz.iter().copied())
+        };
+        self.best = best_points;
+        Ok(c)
+    }
+
+    /// The centre of a region (its camera points, `points()` each time): start at its nearest
+    /// point and move to the mean of its points within the hand radius, a few times (the
+    /// forearm behind stays out).
+    fn centre_of<I: Iterator<Item = Vector3<f64>>>(&self, points: impl Fn() -> I) -> Vector3<f64> {
+        let nearest = points()
             .min_by(|a, b| a.z.total_cmp(&b.z))
             .expect("non-empty");
         let r2 = self.config.hand_radius_mm.powi(2);
         let mut c = nearest;
         for _ in 0..10 {
             let (mut sum, mut n) = (Vector3::zeros(), 0usize);
-            for &g in &best_points {
-                let p = grid.xyz(frame, g as usize);
+            for p in points() {
                 if (p - c).norm_squared() <= r2 {
                     sum += p;
                     n += 1;
@@ -635,8 +732,7 @@ impl Localizer {
                 break;
             }
         }
-        self.best = best_points;
-        Ok(c)
+        c
     }
 }
 
@@ -875,8 +971,7 @@ mod tests {
         assert!((wall.z - 900.0).abs() < 1e-9, "{wall:?}");
         assert!(loc.spread_beyond_hand(&f, &wall) > 0.5);
         assert!(bounded(&loc));
-        // Marked on the grid: no per-pixel mask, each pixel answers by its grid point.
-        assert_eq!(loc.marked(), None);
+        // Marked on the grid: each pixel answers by its grid point.
         assert!(loc.marked_at(1000, 2000) && loc.marked_at(1399, 2399));
         assert!(!loc.marked_at(999, 2000) && !loc.marked_at(1400, 2000) && !loc.marked_at(10, 10));
         assert!(loc.marked_reaches(&f, &joints));
@@ -884,9 +979,22 @@ mod tests {
         let small = hand_and_wall();
         let hand = [small.intrinsics.uvd_to_xyz(160.0, 120.0, 610.0)];
         loc.mark_connected(&small, &[&hand], 15.0).unwrap();
-        let marked = loc.marked().expect("one entry per pixel");
-        assert_eq!(marked.len(), 320 * 240);
-        assert_eq!(marked.iter().filter(|&&m| m != 0).count(), 40 * 40);
+        assert_eq!(marked_pixels(&loc), square(140..180, 100..140, 320));
+        // The huge frame's marks cover each marked point's 4×4 block: the square exactly.
+        loc.mark_connected(&f, &[&joints], 15.0).unwrap();
+        assert_eq!(marked_pixels(&loc), square(1000..1400, 2000..2400, 4096));
+    }
+
+    /// The pixels [`Localizer::marked_runs`] covers, sorted.
+    fn marked_pixels(loc: &Localizer) -> Vec<usize> {
+        let mut px = Vec::new();
+        loc.marked_runs(|a, b| px.extend(a..b));
+        px.sort_unstable();
+        px
+    }
+
+    fn square(u: std::ops::Range<usize>, v: std::ops::Range<usize>, w: usize) -> Vec<usize> {
+        v.flat_map(|v| u.clone().map(move |u| v * w + u)).collect()
     }
 
     #[test]
@@ -939,6 +1047,17 @@ mod tests {
         // Joints that land on no measured pixel take nothing: the near hand again.
         let nowhere = vec![k.uvd_to_xyz(300.0, 10.0, 300.0)];
         let again = loc.automatic_beside(&f, &[&nowhere], 15.0).unwrap();
-        assert_eq!(again, near);
+        assert!((again - near).norm() < 2.0, "{again:?} {near:?}");
+        // The search visits every second pixel of every second row; on every pixel it finds
+        // what the automatic localization finds.
+        assert_eq!(loc.config.search_step, 2);
+        loc.config.search_step = 1;
+        assert_eq!(loc.automatic_beside(&f, &[&nowhere], 15.0).unwrap(), near);
+        let every_pixel = loc.automatic_beside(&f, &[&joints], 15.0).unwrap();
+        // Within a pixel (2.5 mm at 600 mm): the grid's points start half a block early.
+        assert!(
+            (every_pixel - other).norm() < 2.5,
+            "{every_pixel:?} {other:?}"
+        );
     }
 }

@@ -984,15 +984,14 @@ fn find_hands(
                 .mark_connected(frame, &others[..m], CONNECTED_STEP_MM)
                 .is_ok()
             && !b.localizer.marked_reaches(frame, &t.joints);
-        // A frame larger than the search grid has no per-pixel mask: its hands are cropped
-        // as they are.
-        let hidden = hide
-            && b.localizer
-                .marked()
-                .map(|m| hide_marked(frame, m, &mut b.hidden))
-                .is_some();
+        // A frame larger than the search's grid is marked on every few pixels: its hands are
+        // cropped as they are.
+        let hide = hide && frame.pixels.len() <= MAX_SEARCH_POINTS;
+        if hide {
+            hide_marked(frame, &b.localizer, &mut b.hidden);
+        }
         let made = crop_tracked(b, frame, t, &hands[..n], track_margin_mm);
-        if hidden {
+        if hide {
             restore_hidden(frame, &mut b.hidden);
         }
         if let Some(com) = made {
@@ -1004,8 +1003,8 @@ fn find_hands(
         let centre = b.localizer.automatic(frame);
         return single(b, frame, centre, Source::Automatic);
     }
-    // Another hand is searched for on frames the search sees whole (its crop hides the
-    // tracked hands pixel by pixel, a mask as large as the frame).
+    // Another hand is searched for on frames of at most the search's size (its crop hides
+    // the tracked hands' pixels, a list that could grow as large as the frame).
     let searched = n < max_hands && search_due && frame.pixels.len() <= MAX_SEARCH_POINTS;
     if searched {
         let mut tracked: [&[Vector3<f64>]; MAX_HANDS] = [&[]; MAX_HANDS];
@@ -1023,9 +1022,15 @@ fn find_hands(
                 .all(|h: &HandSlot| (h.com - com).norm() >= SAME_HAND_MM);
             // A region that spreads far beyond a hand is a wall or a body, not another hand.
             let hand_sized = b.localizer.spread_beyond_hand(frame, &com) <= MAX_EXTRA_SPREAD;
-            if let (true, true, Some(marked)) = (apart, hand_sized, b.localizer.marked()) {
-                // Its crop without the tracked hands (the region the search left out).
-                hide_marked(frame, marked, &mut b.hidden);
+            // Its crop without the tracked hands: the region the search left out, marked
+            // again on every pixel (the search marked every second one).
+            if apart
+                && hand_sized
+                && b.localizer
+                    .mark_connected(frame, &tracked[..n_tracked], CONNECTED_STEP_MM)
+                    .is_ok()
+            {
+                hide_marked(frame, &b.localizer, &mut b.hidden);
                 let made = b.preprocessor.run(frame, &com, &mut b.crop).is_ok();
                 restore_hidden(frame, &mut b.hidden);
                 if made {
@@ -1069,15 +1074,18 @@ fn crop_tracked(
     .then_some(com)
 }
 
-/// Zeroes the frame's pixels where `marked` is set, keeping them in `hidden`.
-fn hide_marked(frame: &mut DepthFrame, marked: &[u8], hidden: &mut Vec<(u32, u16)>) {
+/// Zeroes the frame's pixels the localizer's last mark covers, keeping them in `hidden`.
+fn hide_marked(frame: &mut DepthFrame, localizer: &Localizer, hidden: &mut Vec<(u32, u16)>) {
     hidden.clear();
-    for (i, (p, &m)) in frame.pixels.iter_mut().zip(marked).enumerate() {
-        if m != 0 && *p != 0 {
-            hidden.push((i as u32, *p));
-            *p = 0;
+    localizer.marked_runs(|start, end| {
+        let end = end.min(frame.pixels.len());
+        for (i, p) in frame.pixels[start.min(end)..end].iter_mut().enumerate() {
+            if *p != 0 {
+                hidden.push(((start + i) as u32, *p));
+                *p = 0;
+            }
         }
-    }
+    });
 }
 
 /// Puts back what [`hide_marked`] took.
