@@ -18,7 +18,10 @@ fn main() {
     let reader = open_dataset(DatasetFormat::Nyu, &shared_data_dir().join("nyu"))
         .expect("the shared NYU frame (set KINEHAND_DATA)");
     let nyu = reader.frame(0).expect("NYU frame 1").frame;
-    println!("nyu frame 1: {:?}", localizer.automatic(&nyu).map(|c| c.data.0));
+    println!(
+        "nyu frame 1: {:?}",
+        localizer.automatic(&nyu).map(|c| c.data.0)
+    );
     let k = intrinsics_of(DatasetFormat::Hands17);
     let sampler = FrameSampler::new(SamplerConfig::new(k)).expect("sampler");
     let mut renderer = Renderer::new(k, RenderOptions::default()).expect("renderer");
@@ -30,7 +33,11 @@ fn main() {
             .render_with_arm(&joints, &hand.params.shape(), &hand.arm)
             .expect("render");
         let mut frame = DepthFrame::empty(k, 1.0);
-        noise.apply(renderer.image(), &mut SynthRng::seed_from_u64(seed), &mut frame);
+        noise.apply(
+            renderer.image(),
+            &mut SynthRng::seed_from_u64(seed),
+            &mut frame,
+        );
         println!(
             "synthetic {seed}: {:?}",
             localizer.automatic(&frame).map(|c| c.data.0)

@@ -422,10 +422,11 @@ impl Localizer {
 
     /// Automatic, beside the hands already found: every pixel connected to one of `hands`
     /// (each the joints of a hand, camera mm) is left out, then the nearest object of the
-    /// rest is taken. Connected: 4-neighbours whose depths differ by at most `step_mm`, grown
-    /// from the measured pixels at the joints' projections that lie within 60 mm in front of
-    /// to 20 mm behind the joint, so a hand's forearm and the body it joins go with it, and
-    /// another hand apart from it, or in front of or behind it by more than a step, stays.
+    /// rest is taken. Connected: 4-neighbours whose depths differ by at most `step_mm` per
+    /// pixel (on the search's grid, `search_step` times that), grown from the measured pixels
+    /// at the joints' projections that lie within 60 mm in front of to 20 mm behind the
+    /// joint, so a hand's forearm and the body it joins go with it, and another hand apart
+    /// from it, or in front of or behind it by more than a step, stays.
     pub fn automatic_beside(
         &mut self,
         frame: &DepthFrame,
@@ -433,7 +434,8 @@ impl Localizer {
         step_mm: f64,
     ) -> Result<Vector3<f64>> {
         let grid = SearchGrid::of(frame, self.config.search_step)?;
-        self.mark_on(frame, grid, hands, step_mm);
+        // Neighbours `step` pixels apart: the same slope joins them.
+        self.mark_on(frame, grid, hands, step_mm * grid.step as f64);
         let taken = std::mem::take(&mut self.taken);
         let found = self.automatic_masked(frame, &grid, Some(&taken));
         self.taken = taken;
