@@ -444,7 +444,7 @@ impl Localizer {
 
     /// Marks the pixels connected to `hands` as [`Localizer::automatic_beside`] describes
     /// (on the search grid: a frame of more than [`MAX_SEARCH_POINTS`] pixels is marked on
-    /// every few pixels); [`Localizer::marked`] reads them.
+    /// every few pixels); [`Localizer::marked_runs`] reads them.
     pub fn mark_connected(
         &mut self,
         frame: &DepthFrame,
@@ -478,13 +478,10 @@ impl Localizer {
                 };
                 if taken[g] == 0 {
                     taken[g] = 1;
-                    self.stack.push(g as u32);
+                    // The stack holds packed grid coordinates.
+                    self.stack.push(pack(g % w, g / w));
                 }
             }
-        }
-        // The stack holds packed grid coordinates.
-        for q in &mut self.stack {
-            *q = pack(*q as usize % w, *q as usize / w);
         }
         let (dx, dy) = (grid.step, grid.step * grid.frame_w);
         while let Some(q) = self.stack.pop() {
@@ -518,7 +515,7 @@ impl Localizer {
     /// indices `f(start, end)`, row by row.
     pub fn marked_runs(&self, mut f: impl FnMut(usize, usize)) {
         let g = &self.taken_grid;
-        for gv in 0..g.h.min(self.taken.len() / g.w.max(1)) {
+        for gv in 0..g.h {
             let row = &self.taken[gv * g.w..(gv + 1) * g.w];
             let mut gu = 0;
             while gu < g.w {

@@ -979,14 +979,14 @@ fn find_hands(
                 m += 1;
             }
         }
+        // A frame larger than the search's grid is marked on every few pixels: its hands are
+        // cropped as they are (and the mark is not made).
         let hide = n_seeds > 1
+            && frame.pixels.len() <= MAX_SEARCH_POINTS
             && b.localizer
                 .mark_connected(frame, &others[..m], CONNECTED_STEP_MM)
                 .is_ok()
             && !b.localizer.marked_reaches(frame, &t.joints);
-        // A frame larger than the search's grid is marked on every few pixels: its hands are
-        // cropped as they are.
-        let hide = hide && frame.pixels.len() <= MAX_SEARCH_POINTS;
         if hide {
             hide_marked(frame, &b.localizer, &mut b.hidden);
         }
