@@ -180,6 +180,34 @@ impl Proc {
         assert!(ok, "kill -{signal} {pid} ({})", self.name);
     }
 
+    /// SIGSTOP, returning once every thread of the process has stopped (within 5 s): the
+    /// signal only reaches a running thread when it next enters the kernel, so a test that
+    /// sends frames right after `kill -STOP` could otherwise have some of them taken.
+    pub fn stop(&self) {
+        self.signal("STOP");
+        let tasks = format!("/proc/{}/task", self.child.id());
+        let stopped = || {
+            std::fs::read_dir(&tasks).is_ok_and(|dir| {
+                dir.flatten().all(|t| {
+                    std::fs::read_to_string(t.path().join("stat")).is_ok_and(|stat| {
+                        // The state follows the parenthesized command name.
+                        stat.rsplit_once(')')
+                            .is_some_and(|(_, rest)| rest.trim_start().starts_with('T'))
+                    })
+                })
+            })
+        };
+        let deadline = Instant::now() + Duration::from_secs(5);
+        while !stopped() {
+            assert!(
+                Instant::now() < deadline,
+                "{} did not stop within 5 s",
+                self.name
+            );
+            std::thread::sleep(Duration::from_millis(1));
+        }
+    }
+
     /// SIGKILL and reap.
     pub fn kill(&mut self) {
         let _ = self.child.kill();

@@ -88,7 +88,7 @@ fn a_new_producer_that_sends_a_burst_and_exits_at_once_loses_no_frame() {
     // went with the exiting producer's memory) happens every time here. The producer must
     // stay until the echo has answered.
     let burst = transport::qos::FRAMES_SUBSCRIBER_BUFFER.to_string();
-    server.signal("STOP");
+    server.stop();
     let mut producer = echo_process(
         "burst",
         &[

@@ -220,7 +220,7 @@ fn frames_overwritten_while_the_service_is_stopped_are_counted_and_visible() {
     assert_eq!(warm.len(), 5);
 
     // Stopped, the service cannot take frames: its subscriber buffer keeps the newest 40.
-    svc.signal("STOP");
+    svc.stop();
     let n = 3 * qos::FRAMES_SUBSCRIBER_BUFFER as u64;
     for i in 5..5 + n {
         send_seq(&mut p, i);

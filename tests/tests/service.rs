@@ -153,7 +153,7 @@ fn a_burst_from_a_producer_that_exits_at_once_is_answered_in_full() {
     // new producer's shared memory before the producer is done: what was a race under load
     // (the frames removed with the exiting producer) happens every time here.
     let burst = qos::FRAMES_SUBSCRIBER_BUFFER as u64;
-    svc.signal("STOP");
+    svc.stop();
     let mut producer = helper_process(
         "helper_producer",
         &prefix,
