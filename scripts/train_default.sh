@@ -14,6 +14,9 @@
 # 3. target/models/default-int8: run 2's cascade with its hidden fully connected layers in int8
 #    (activation scales calibrated on 1000 frames of run 2's training subjects), the export
 #    shipped (docs/TRAINING.md, "The int8 export").
+# 4. The handedness classifier beside it (training/kinehand_training/handedness.py): right
+#    hands and their mirror images of 100 subjects of every size (seed 13, wide views), 8000
+#    steps (about 25 min of one core).
 # Test: seed 1's five subjects with frame seed 1 (400 each) and five unseen subjects (seed 2,
 # frame seed 1, 400 each); seed 1's subjects are unseen by run 2's ParamNet.
 set -euo pipefail
@@ -35,6 +38,12 @@ synth train-100 3 0 100 400 distinct
 synth test_seen 1 1 5 400 shared
 synth test_unseen 2 1 5 400 shared
 synth calib 3 0 100 10 distinct
+if [ ! -f "$data/train-all-wide/synth.json" ]; then
+    rm -rf "${data:?}/train-all-wide"
+    "$bin" data synth --seed 13 --subjects 100 --frames-per-subject 400 --frame-seed 0 \
+        --poses distinct --background --population all --max-tilt-deg 75 \
+        --out "$data/train-all-wide"
+fi
 STEPS=${STEPS:-box=4000,rot=6000,scale=3000,param=16000}
 PARAM_STEPS=${PARAM_STEPS:-16000}
 pcnn=(--net pcnn --param-pcnn "1|8k3/2,16/2,32/2|512")
@@ -46,8 +55,14 @@ scripts/train_cascade.sh default-100 --data ../target/data/train-100 --kind vari
 (cd training && python -m kinehand_training.quantize ../target/models/default-100 \
     --calib ../target/data/calib --out ../target/models/default-int8)
 run=target/models/default-int8
+if [ ! -f "$run/handedness.pt" ]; then
+    (cd training && python -m kinehand_training.handedness --data ../target/data/train-all-wide \
+        --model "../$run" --steps 8000 --lr 2e-3 --threads 1 \
+        --eval ../target/data/test_seen ../target/data/test_unseen)
+fi
 "$bin" eval --model "$run" --data "$data/test_seen" --data "$data/test_unseen" --out "$run/eval"
 mkdir -p models/default
-cp "$run/cascade.pt" "$run/manifest.json" "$run/log.jsonl" models/default/
+cp "$run/cascade.pt" "$run/manifest.json" "$run/log.jsonl" "$run/handedness.pt" \
+    "$run/handedness.json" models/default/
 rm -rf models/default/eval && cp -r "$run/eval" models/default/eval
 echo "models/default: $(du -sh models/default | cut -f1)"

@@ -271,6 +271,52 @@ fn demo_with_two_hands_tracks_each_with_its_side_and_ends_with_the_hands_line() 
 }
 
 #[test]
+fn demo_estimates_the_side_of_a_lone_right_hand_and_of_a_lone_left_hand() {
+    let _serial = serial();
+    // The service's defaults: the side of a hand is estimated (no stream or frame says it).
+    // At 30 FPS the ten voting frames cover a third of a second of motion, where the
+    // depth agreement's votes took the right hand for a left one in most runs.
+    let model = model();
+    for left in [false, true] {
+        let dir = tempfile::tempdir().unwrap();
+        let mut args = vec![
+            "demo",
+            "--seconds",
+            "4",
+            "--rate",
+            "30",
+            "--snapshots",
+            "0",
+            "--out",
+            dir.path().to_str().unwrap(),
+            "--model",
+            model.to_str().unwrap(),
+        ];
+        if left {
+            args.push("--left");
+        }
+        let (ok, out, err) = run(&args);
+        assert!(ok, "demo failed\nstdout:\n{out}\nstderr:\n{err}");
+        let line = out
+            .lines()
+            .map(str::trim)
+            .find(|l| l.starts_with("hands: "))
+            .unwrap_or_else(|| panic!("no hands line\n{out}"));
+        let correct = number_after(line, "handedness correct ").expect("handedness");
+        let (side, other) = if left {
+            ("left error ", "right error ")
+        } else {
+            ("right error ", "left error ")
+        };
+        let error = number_after(line, side).unwrap_or_else(|| panic!("{line}"));
+        assert!(correct >= 90.0, "left {left}: {line}");
+        // The hand run on the wrong side comes out 35-150 mm off; the right side near 13.
+        assert!(error < 25.0, "left {left}: {line}");
+        assert!(line.contains(&format!("{other}n/a")), "left {left}: {line}");
+    }
+}
+
+#[test]
 fn watch_sees_the_results_of_a_synthetic_camera_with_their_ground_truth_error() {
     let _serial = serial();
     let p = prefix("watch");

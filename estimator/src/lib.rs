@@ -18,7 +18,7 @@
 mod manifest;
 pub mod window;
 
-pub use manifest::{Entry, Kind, Manifest, Net, Patches, Stage, Variant};
+pub use manifest::{Entry, HandednessNet, Kind, Manifest, Net, Patches, Stage, Variant};
 use window::{cut_into_patches, sample_window, SourcePlanes, WindowPose, WindowShape};
 
 use kinehand_depth::preprocess::CubeFrame;
@@ -233,6 +233,8 @@ impl CascadeTimes {
 pub struct Estimator {
     /// Shared with the [`CacheWarmer`]s made from it.
     module: std::sync::Arc<tch::CModule>,
+    /// The handedness classifier, when the manifest names one ([`Estimator::handedness`]).
+    side_module: Option<std::sync::Arc<tch::CModule>>,
     manifest: Manifest,
     dir: PathBuf,
     model: HandModel,
@@ -251,6 +253,10 @@ pub struct Estimator {
     /// `quarter` and `half` of one frame split for the windows' sampling.
     planes: SourcePlanes,
     times: CascadeTimes,
+    /// [`Estimator::handedness`]'s pooled crop, windows and logits (reused between calls).
+    side_half: Vec<f32>,
+    side_in: Vec<f32>,
+    side_out: Vec<f32>,
 }
 
 impl std::fmt::Debug for Estimator {
@@ -278,7 +284,20 @@ impl Estimator {
                 source,
             }
         })?;
+        let side_module = match &manifest.handedness {
+            Some(h) => {
+                let path = dir.join(&h.file);
+                if let Err(source) = std::fs::metadata(&path) {
+                    return Err(EstimatorError::Missing { path, source });
+                }
+                let m = tch::CModule::load_on_device(&path, options.device)
+                    .map_err(|source| EstimatorError::Load { path, source })?;
+                Some(std::sync::Arc::new(m))
+            }
+            None => None,
+        };
         let mut e = Estimator::on(std::sync::Arc::new(module), manifest, dir, options.device);
+        e.side_module = side_module;
         if options.warmup_batch > 0 {
             // Background everywhere: a valid input that exercises every stage.
             let n = options.warmup_batch;
@@ -291,6 +310,10 @@ impl Estimator {
             let frames = vec![frame; n];
             let mut out = vec![Estimate::default(); n];
             e.estimate(&images, &frames, &mut out)?;
+            if e.has_handedness() {
+                let which: Vec<usize> = (0..n).collect();
+                e.handedness(&images, &out, &which)?;
+            }
         }
         Ok(e)
     }
@@ -303,12 +326,14 @@ impl Estimator {
     /// worker: less for the caches to hold) with buffers of its own, so it can run on another
     /// thread at the same time (libtorch inference is read-only on the module).
     pub fn sharing(&self) -> Estimator {
-        Estimator::on(
+        let mut e = Estimator::on(
             std::sync::Arc::clone(&self.module),
             self.manifest.clone(),
             self.dir.clone(),
             self.device,
-        )
+        );
+        e.side_module = self.side_module.clone();
+        e
     }
 
     /// An estimator on a loaded module, with empty buffers.
@@ -320,6 +345,7 @@ impl Estimator {
     ) -> Estimator {
         Estimator {
             module,
+            side_module: None,
             manifest,
             dir,
             model: HandModel::default(),
@@ -333,6 +359,9 @@ impl Estimator {
             stage_in: Vec::new(),
             planes: SourcePlanes::default(),
             times: CascadeTimes::default(),
+            side_half: Vec::new(),
+            side_in: Vec::new(),
+            side_out: Vec::new(),
         }
     }
 
@@ -344,6 +373,81 @@ impl Estimator {
             &self.manifest,
             self.device,
         )
+    }
+
+    /// Whether the model has a handedness classifier ([`Estimator::handedness`]).
+    pub fn has_handedness(&self) -> bool {
+        self.side_module.is_some()
+    }
+
+    /// The handedness classifier on crops `which` of a batch that [`Estimator::estimate`]
+    /// ran (`images` and `estimates` as it took and gave them): each crop pooled by 2, the
+    /// ParamNet's window sampled at that crop's estimates t, α_z, s, scored as a right hand.
+    /// The logits (> 0: right), one per index of `which`; the crop of a left hand run as it
+    /// is (not mirrored) scores < 0. An error when the model has no classifier.
+    pub fn handedness(
+        &mut self,
+        images: &[f32],
+        estimates: &[Estimate],
+        which: &[usize],
+    ) -> Result<&[f32]> {
+        let Some(h) = &self.manifest.handedness else {
+            return Err(EstimatorError::BadOutput(
+                "no handedness classifier in this model".into(),
+            ));
+        };
+        let module = self
+            .side_module
+            .as_ref()
+            .expect("loaded with its manifest entry");
+        let px = h.window_px;
+        let n = which.len();
+        if n == 0 {
+            self.side_out.clear();
+            return Ok(&self.side_out);
+        }
+        if let Some(&i) = which.iter().find(|&&i| i >= estimates.len()) {
+            return Err(EstimatorError::OutputSlots {
+                frames: i + 1,
+                outputs: estimates.len(),
+            });
+        }
+        if images.len() < estimates.len() * INPUT_LEN {
+            return Err(EstimatorError::BatchShape {
+                images: images.len(),
+                frames: estimates.len(),
+            });
+        }
+        let shape = WindowShape {
+            px,
+            patch: 1,
+            half_mm: (0.5 * self.manifest.cube_edge_mm) as f32,
+            window_mm: self.manifest.window_mm as f32,
+        };
+        self.side_half.resize(HALF_PX * HALF_PX, 0.0);
+        self.side_in.resize(n * px * px, 0.0);
+        for (&i, dst) in which.iter().zip(self.side_in.chunks_exact_mut(px * px)) {
+            pool_depth2(
+                &images[i * INPUT_LEN..(i + 1) * INPUT_LEN],
+                INPUT_PX,
+                &mut self.side_half,
+            );
+            self.planes.fill(&self.side_half, HALF_PX);
+            let e = &estimates[i];
+            let pose = WindowPose {
+                t_mm: [e.t_mm.x as f32, e.t_mm.y as f32, e.t_mm.z as f32],
+                alpha_rad: e.alpha_z_rad as f32,
+                scale: e.scale as f32,
+            };
+            sample_window(&self.planes, &pose, &shape, dst);
+        }
+        let _guard = tch::no_grad_guard();
+        let input = tch::Tensor::from_slice(&self.side_in)
+            .view([n as i64, 1, px as i64, px as i64])
+            .to_device(self.device);
+        let out = module.forward_ts(&[input])?;
+        copy_output(out, n, 1, "handedness", &mut self.side_out)?;
+        Ok(&self.side_out)
     }
 
     /// Where the last [`Estimator::estimate`] spent its time.

@@ -162,6 +162,19 @@ pub struct Manifest {
     /// The TorchScript file, from `export.file` (default `cascade.pt`).
     #[serde(skip)]
     pub file: String,
+    /// The handedness classifier beside the cascade, if the model has one
+    /// (`training/kinehand_training/handedness.py`).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub handedness: Option<HandednessNet>,
+}
+
+/// The manifest's `handedness` entry: a TorchScript module scoring the ParamNet's window at
+/// the cascade's estimates, `forward(window (B, 1, px, px)) -> logit (B,)` of a right hand.
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
+pub struct HandednessNet {
+    pub file: String,
+    /// The window's side, pixels (over the manifest's `window_mm`).
+    pub window_px: usize,
 }
 
 impl Manifest {
@@ -260,6 +273,16 @@ impl Manifest {
                     what,
                     px.to_string(),
                     "a multiple of 8 (the windows' lanes)".into(),
+                );
+            }
+        }
+        if let Some(h) = &self.handedness {
+            let px = h.window_px;
+            if px == 0 || px % 8 != 0 || px > crate::window::MAX_PX {
+                return mismatch(
+                    "handedness.window_px",
+                    px.to_string(),
+                    "a multiple of 8 up to the windows' largest side".into(),
                 );
             }
         }

@@ -313,3 +313,85 @@ fn the_shipped_model_gives_a_frame_the_same_pose_alone_and_in_a_batch() {
         }
     }
 }
+
+#[test]
+fn the_handedness_classifier_scores_the_windows_as_the_python_model_does() {
+    let dir = tempfile::tempdir().unwrap();
+    kinehand_tests::export_test_model_with_handedness(dir.path());
+    let r = reference(dir.path());
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.path().join("reference.json")).unwrap()).unwrap();
+    let want: Vec<f64> = v["handedness"]
+        .as_array()
+        .unwrap()
+        .iter()
+        .map(|x| x.as_f64().unwrap())
+        .collect();
+    assert_eq!(want.len(), r.batch);
+    let mut est = Estimator::load(dir.path(), EstimatorOptions::default()).unwrap();
+    assert!(est.has_handedness());
+    let frames = frames(r.batch);
+    let mut out = vec![Estimate::default(); r.batch];
+    est.estimate(&r.images, &frames, &mut out).unwrap();
+    // Every crop, in the reference's order; then a subset in another order.
+    let all: Vec<usize> = (0..r.batch).collect();
+    let logits = est.handedness(&r.images, &out, &all).unwrap().to_vec();
+    let scale = want.iter().fold(0.0f64, |m, w| m.max(w.abs()));
+    assert!(
+        scale > 0.1,
+        "reference logits too small to compare: {want:?}"
+    );
+    for (z, w) in logits.iter().zip(&want) {
+        assert!(
+            (f64::from(*z) - w).abs() < 1e-3 * scale,
+            "logit {z} vs python {w} (all: {logits:?} vs {want:?})"
+        );
+    }
+    // (libtorch's kernels differ by batch size in the last bits)
+    let close = |a: &[f32], b: &[f32]| {
+        a.len() == b.len()
+            && a.iter()
+                .zip(b)
+                .all(|(x, y)| (x - y).abs() < 1e-5 * scale as f32)
+    };
+    let some = est.handedness(&r.images, &out, &[3, 1]).unwrap().to_vec();
+    assert!(
+        close(&some, &[logits[3], logits[1]]),
+        "{some:?} vs {logits:?}"
+    );
+    assert!(est.handedness(&r.images, &out, &[]).unwrap().is_empty());
+    // An index past the batch is an error, not a panic.
+    assert!(matches!(
+        est.handedness(&r.images, &out, &[r.batch]),
+        Err(EstimatorError::OutputSlots { .. })
+    ));
+    // A sharing estimator has the classifier too.
+    let mut other = est.sharing();
+    let shared = other.handedness(&r.images, &out, &all).unwrap();
+    assert!(close(shared, &logits), "{shared:?} vs {logits:?}");
+
+    // Named in the manifest but missing: the load fails and names the file.
+    std::fs::remove_file(dir.path().join("handedness.pt")).unwrap();
+    let err = Estimator::load(dir.path(), EstimatorOptions::default()).unwrap_err();
+    assert!(
+        matches!(&err, EstimatorError::Missing { path, .. } if path.ends_with("handedness.pt")),
+        "{err}"
+    );
+}
+
+#[test]
+fn a_model_without_a_classifier_says_so() {
+    let dir = tempfile::tempdir().unwrap();
+    export(dir.path(), "variable", "box,rot,scale");
+    let r = reference(dir.path());
+    let mut est = Estimator::load(dir.path(), EstimatorOptions::default()).unwrap();
+    assert!(!est.has_handedness());
+    let frames = frames(r.batch);
+    let mut out = vec![Estimate::default(); r.batch];
+    est.estimate(&r.images, &frames, &mut out).unwrap();
+    let err = est.handedness(&r.images, &out, &[0]).unwrap_err();
+    assert!(
+        err.to_string().contains("no handedness classifier"),
+        "{err}"
+    );
+}

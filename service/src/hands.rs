@@ -12,8 +12,9 @@
 //!
 //! Handedness, per hand: the stream's configuration, else the frame's hint, else estimated.
 //! The estimate runs the right-hand model on the crop as it is and mirrored during a hand's
-//! first [`HANDEDNESS_VOTES`] frames; the run that agrees better with the depth
-//! (`depth_agreement`) is that frame's vote, weighed by its margin. Two estimated hands of one
+//! first [`HANDEDNESS_VOTES`] frames; each frame votes with the model's handedness classifier's
+//! logit, or, for a model without one, with the margin by which one run agrees better with the
+//! depth (`depth_agreement`), and that side's run is the frame's pose. Two estimated hands of one
 //! stream are decided together: the one whose summed margin leans further toward right is
 //! the right hand.
 

@@ -279,9 +279,13 @@ pub(crate) fn warm_up(
     }
     sizes.retain(|&n| n >= 1 && n <= max_batch);
     sizes.dedup();
+    let which: Vec<usize> = (0..max_batch).collect();
     for _ in 0..2 {
         for &n in &sizes {
             estimator.estimate(&images[..n * INPUT_LEN], &frames[..n], &mut out[..n])?;
+            if estimator.has_handedness() {
+                estimator.handedness(&images[..n * INPUT_LEN], &out[..n], &which[..n])?;
+            }
         }
     }
     Ok(())

@@ -184,6 +184,10 @@ struct Buffers {
     newest: Vec<Option<u64>>,
     /// Failed batches and panics so far (logged by [`crate::worth_logging`]).
     failures: u64,
+    /// The entries the handedness classifier scores (the plain crops of hands whose side is
+    /// estimated), and per batch entry its logit (NaN: not scored).
+    side_entries: Vec<usize>,
+    side_logits: Vec<f32>,
 }
 
 impl Buffers {
@@ -218,6 +222,8 @@ impl Worker {
             hidden: Vec::new(),
             newest: vec![None; self.newest_first.len()],
             failures: 0,
+            side_entries: Vec::with_capacity(self.max_batch * MAX_HANDS),
+            side_logits: vec![f32::NAN; self.max_batch * ENTRIES_PER_FRAME],
         };
         while self.collect(&mut b.batch) {
             self.process(&mut b);
@@ -397,6 +403,9 @@ impl Worker {
                 Some((Reason::INFERENCE_FAILED, text))
             }
         };
+        if failure.is_none() {
+            self.classify_sides(b, n);
+        }
         let mut pending = std::mem::take(&mut b.pending);
         for p in pending.drain(..) {
             let t1 = monotonic_ns();
@@ -404,7 +413,12 @@ impl Worker {
             let mut fallback = p.result;
             // Result assembly runs outside the cascade's guard: a panic here must still give
             // the frame its one answer.
-            let batch = (&b.estimates[..n], &b.frames[..], &b.images[..n * INPUT_LEN]);
+            let batch = (
+                &b.estimates[..n],
+                &b.frames[..],
+                &b.images[..n * INPUT_LEN],
+                &b.side_logits[..n],
+            );
             let assembled = catch_unwind(AssertUnwindSafe(|| {
                 self.assemble(p, batch, n, inference_ns, failure.as_ref(), t1)
             }));
@@ -433,6 +447,52 @@ impl Worker {
         b.pending = pending;
     }
 
+    /// Scores the plain crop of every hand whose side is being estimated with the model's
+    /// handedness classifier, into `b.side_logits` (NaN for the other entries, and for all of
+    /// them when the model has none or it fails: the depth agreement votes then).
+    fn classify_sides(&mut self, b: &mut Buffers, n: usize) {
+        b.side_logits[..n].fill(f32::NAN);
+        if !self.estimator.has_handedness() {
+            return;
+        }
+        b.side_entries.clear();
+        for p in &b.pending {
+            for slot in p.hands.iter().flatten() {
+                if slot.mirrored.is_some() {
+                    b.side_entries.push(slot.entry);
+                }
+            }
+        }
+        if b.side_entries.is_empty() {
+            return;
+        }
+        let (images, estimates) = (&b.images[..n * INPUT_LEN], &b.estimates[..n]);
+        let run = catch_unwind(AssertUnwindSafe(|| {
+            self.estimator
+                .handedness(images, estimates, &b.side_entries)
+                .map(|logits| {
+                    for (&e, &z) in b.side_entries.iter().zip(logits) {
+                        b.side_logits[e] = z;
+                    }
+                })
+        }));
+        let text = match run {
+            Ok(Ok(())) => return,
+            Ok(Err(e)) => e.to_string(),
+            Err(_) => "panicked".to_string(),
+        };
+        b.side_logits[..n].fill(f32::NAN);
+        if b.log_this_failure() {
+            warn!(
+                "worker {}: the handedness classifier failed (failure {}), the depth \
+                 agreement votes instead: {}",
+                self.id,
+                b.failures,
+                crate::config::one_line(&text)
+            );
+        }
+    }
+
     /// The result of one frame of a batch that ran (or failed with `failure`): its hands
     /// matched to the stream's tracks (ids, handedness), each re-posed by the lock-in when it
     /// has one, mirrored back when left, in the order of their ids.
@@ -440,7 +500,7 @@ impl Worker {
     fn assemble(
         &self,
         p: Pending,
-        (estimates, frames, images): (&[Estimate], &[CubeFrame], &[f32]),
+        (estimates, frames, images, side_logits): (&[Estimate], &[CubeFrame], &[f32], &[f32]),
         n: usize,
         inference_ns: u64,
         failure: Option<&(Reason, TextBuf)>,
@@ -478,10 +538,14 @@ impl Worker {
                 (Some((e, c)), None) => (e, c, slot.ran_as, None),
                 (None, Some((m, c))) => (m, c, Handedness::LEFT, Some(-c)),
                 (Some((e, c)), Some((m, cm))) => {
-                    if cm > c {
-                        (m, cm, Handedness::LEFT, Some(c - cm))
+                    // The classifier's logit when the model has one, else the depth
+                    // agreement's margin (right about three frames in four, DESIGN.md §5).
+                    let logit = side_logits.get(e).copied().filter(|z| z.is_finite());
+                    let vote = logit.unwrap_or(c - cm);
+                    if vote < 0.0 {
+                        (m, cm, Handedness::LEFT, Some(vote))
                     } else {
-                        (e, c, Handedness::RIGHT, Some(c - cm))
+                        (e, c, Handedness::RIGHT, Some(vote))
                     }
                 }
                 (None, None) => {

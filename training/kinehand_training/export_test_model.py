@@ -2,11 +2,13 @@
 a reference file of inputs and the eager model's outputs, for the Rust estimator's tests.
 
     python -m kinehand_training.export_test_model --out DIR [--kind K] [--stages box,rot,scale]
-        [--net pcnn|cnn] [--fault nan|batch]
+        [--net pcnn|cnn] [--fault nan|batch] [--handedness]
 
 Writes DIR/cascade.pt, DIR/manifest.json and DIR/reference.json: `images` (B, 176, 176),
 `out`, `t`, `alpha`, `s` as the eager module returns them, and `joints_cube` (B, 21, 3):
 FKINE (Python twin) and the back-transform, the cube-frame joints the Rust side must match.
+`--handedness` adds an untrained handedness classifier (`handedness.py`) to the model and its
+logits to the reference (`handedness`: of each image, its window at the eager t, α, s).
 
 `--fault` exports a broken ParamNet for the service's fault tests, one that works on the
 service's warm-up input (every pixel at the background value 1) and fails on real crops: `nan`
@@ -24,6 +26,7 @@ from . import geometry as g
 from .cascade import Cascade, Joints
 from .export import export_cascade, script_cascade
 from .fkine import LAYOUT_VERSION, typical_adult_shape
+from .handedness import WINDOW_PX, Handedness, name_in_manifest, save
 from .train import FORMAT, FORMAT_VERSION, parse_stages, variant_name
 
 
@@ -79,6 +82,7 @@ def main(argv: list[str] | None = None) -> None:
     p.add_argument("--seed", type=int, default=7)
     p.add_argument("--batch", type=int, default=4)
     p.add_argument("--fault", choices=("nan", "batch"), help="a broken ParamNet (see above)")
+    p.add_argument("--handedness", action="store_true", help="with a handedness classifier")
     args = p.parse_args(argv)
     torch.manual_seed(args.seed)
     out = Path(args.out)
@@ -127,6 +131,15 @@ def main(argv: list[str] | None = None) -> None:
         "s": s.tolist(),
         "joints_cube": joints.flatten().tolist(),
     }
+    if args.handedness:
+        side = Handedness()
+        side.eval()
+        with torch.no_grad():
+            side.out.weight.mul_(1000.0)  # untrained logits are ~1e-3: make them O(1)
+            half = g.pool_depth(images.unsqueeze(1), 2)
+            ref["handedness"] = side(g.normalize_window(half, t, alpha, s, WINDOW_PX)).tolist()
+        save(side, out)
+        name_in_manifest(out)
     (out / "reference.json").write_text(json.dumps(ref))
     if args.fault:
         model.param = Faulty(model.param, 1 if args.fault == "nan" else 2)

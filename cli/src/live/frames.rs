@@ -262,6 +262,9 @@ impl FrameLoop {
             ]);
             synth.render_scene_into(&params, &arm, |_, _| background, &mut rng, &mut frame)?;
             out.push(&frame.frame, Some(to_wire(&frame.joints)), i as u64);
+            // The sampler's hand is a right hand: the ground truth says so (the service then
+            // scores its right hand, and the tools can judge the estimated side).
+            out.frames.last_mut().expect("just pushed").truth_side = Handedness::RIGHT;
         }
         out.motion_fps = (args.motion_fps > 0.0).then_some(args.motion_fps);
         out.describe_synth(args, "", &format!(" {}", args.motion_seed), started);
