@@ -403,9 +403,10 @@ impl Worker {
                 Some((Reason::INFERENCE_FAILED, text))
             }
         };
-        if failure.is_none() {
-            self.classify_sides(b, n);
-        }
+        // The classifier's time counts as inference (it runs on the cascade's estimates).
+        let t_side = monotonic_ns();
+        self.classify_sides(b, n, failure.is_none());
+        let inference_ns = inference_ns + monotonic_ns().saturating_sub(t_side);
         let mut pending = std::mem::take(&mut b.pending);
         for p in pending.drain(..) {
             let t1 = monotonic_ns();
@@ -449,10 +450,11 @@ impl Worker {
 
     /// Scores the plain crop of every hand whose side is being estimated with the model's
     /// handedness classifier, into `b.side_logits` (NaN for the other entries, and for all of
-    /// them when the model has none or it fails: the depth agreement votes then).
-    fn classify_sides(&mut self, b: &mut Buffers, n: usize) {
+    /// them when the batch failed (`ran` false), the model has no classifier or it fails: the
+    /// depth agreement votes then).
+    fn classify_sides(&mut self, b: &mut Buffers, n: usize, ran: bool) {
         b.side_logits[..n].fill(f32::NAN);
-        if !self.estimator.has_handedness() {
+        if !ran || !self.estimator.has_handedness() {
             return;
         }
         b.side_entries.clear();
