@@ -30,7 +30,8 @@ pub const MATCH_MM: f64 = 150.0;
 /// Two poses of one frame closer than this are one hand found twice, mm.
 pub const SAME_HAND_MM: f64 = 60.0;
 /// Frames of a new hand run both ways for the handedness estimate (a single frame's vote is
-/// right about two times in three on two-hand frames).
+/// right on about nine crops in ten with the default model's classifier, on about three in four
+/// with the depth agreement alone, and a moving hand's frames err together).
 pub const HANDEDNESS_VOTES: u32 = 10;
 /// A new hand found beside tracked ones must agree with the depth at least this well
 /// (`confidence`), or it is taken for something else (a forearm, the body) and dropped.
