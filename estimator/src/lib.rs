@@ -274,26 +274,12 @@ impl Estimator {
     pub fn load(dir: impl AsRef<Path>, options: EstimatorOptions) -> Result<Estimator> {
         let dir = dir.as_ref().to_path_buf();
         let manifest = Manifest::read(&dir)?;
-        let pt = dir.join(&manifest.file);
-        if let Err(source) = std::fs::metadata(&pt) {
-            return Err(EstimatorError::Missing { path: pt, source });
-        }
-        let module = tch::CModule::load_on_device(&pt, options.device).map_err(|source| {
-            EstimatorError::Load {
-                path: pt.clone(),
-                source,
-            }
-        })?;
+        let module = load_module(dir.join(&manifest.file), options.device)?;
         let side_module = match &manifest.handedness {
-            Some(h) => {
-                let path = dir.join(&h.file);
-                if let Err(source) = std::fs::metadata(&path) {
-                    return Err(EstimatorError::Missing { path, source });
-                }
-                let m = tch::CModule::load_on_device(&path, options.device)
-                    .map_err(|source| EstimatorError::Load { path, source })?;
-                Some(std::sync::Arc::new(m))
-            }
+            Some(h) => Some(std::sync::Arc::new(load_module(
+                dir.join(&h.file),
+                options.device,
+            )?)),
             None => None,
         };
         let mut e = Estimator::on(std::sync::Arc::new(module), manifest, dir, options.device);
@@ -391,15 +377,11 @@ impl Estimator {
         estimates: &[Estimate],
         which: &[usize],
     ) -> Result<&[f32]> {
-        let Some(h) = &self.manifest.handedness else {
+        let (Some(module), Some(h)) = (&self.side_module, &self.manifest.handedness) else {
             return Err(EstimatorError::BadOutput(
                 "no handedness classifier in this model".into(),
             ));
         };
-        let module = self
-            .side_module
-            .as_ref()
-            .expect("loaded with its manifest entry");
         let px = h.window_px;
         let n = which.len();
         if n == 0 {
@@ -840,6 +822,16 @@ fn run_stage(
 }
 
 /// A (B, per) or (B,) output tensor into `out` (resized to B × per), shape and values checked.
+/// A TorchScript file of the model folder: [`EstimatorError::Missing`] when it is not there,
+/// [`EstimatorError::Load`] when libtorch cannot load it.
+fn load_module(path: PathBuf, device: tch::Device) -> Result<tch::CModule> {
+    if let Err(source) = std::fs::metadata(&path) {
+        return Err(EstimatorError::Missing { path, source });
+    }
+    tch::CModule::load_on_device(&path, device)
+        .map_err(|source| EstimatorError::Load { path, source })
+}
+
 fn copy_output(
     tensor: tch::Tensor,
     b: usize,
