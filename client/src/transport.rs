@@ -12,7 +12,7 @@
 //!
 //! | service | payload | publishers | subscribers | subscriber buffer | borrowed | history | overflow |
 //! |---|---|---|---|---|---|---|---|
-//! | frames, per stream | `[u16]` + [`FrameHeader`] | 2 | 4 | 40 | 8 | 0 | safe |
+//! | frames, per stream | `[u16]` + [`FrameHeader`] | 2 | 4 | 128 | 8 | 0 | safe |
 //! | results, per stream | [`PoseResult`] | 1 | 16 | 256 | 4 | 0 | safe |
 //! | stats | [`Stats`] | 2 | 16 | 4 | 2 | 0 | safe |
 //!
@@ -20,11 +20,14 @@
 //! - *Safe overflow everywhere*: a slow or stuck reader loses its oldest samples instead of
 //!   blocking the writer. A camera cannot wait, and the service must not stall on one slow
 //!   consumer. Lost frames show as gaps in the sequence numbers ([`Stats::frames_gap`]).
-//! - *Frames*: 40 buffered frames are 13 ms at 3000 FPS before anything is overwritten, so a
-//!   receiver kept off the CPU for a scheduler slice by busy workers loses nothing; a
-//!   subscriber holds few (the service copies a frame out and releases it at once). Each
-//!   producer's shared memory holds `4 × (40 + 8) + loans` frames (≈ 120 MB at 640×480), so
-//!   the subscriber count stays small: the service, a watcher, a recorder, one spare.
+//! - *Frames*: 128 buffered frames are 43 ms at 3000 FPS before anything is overwritten, so a
+//!   receiver kept off the CPU for several scheduler slices by busy workers loses nothing (40,
+//!   13 ms, lost frames at 3000 FPS on 2 cores: docs/PERFORMANCE.md); a subscriber holds few
+//!   (the service copies a frame out and releases it at once). Each producer's shared memory
+//!   spans `4 × (128 + 8) + loans` frames (≈ 340 MB of address space at 640×480), but its
+//!   pages are only backed once written, and the pool reuses the frames freed last: what is
+//!   resident is what is buffered (6.4 MB of 121 MB with a 40-frame buffer at 1000 FPS). The
+//!   subscriber count stays small all the same: the service, a watcher, a recorder, one spare.
 //!   Two publishers allow a restarted producer while the dead one awaits clean-up.
 //! - *Results*: small (1320 bytes), so a deep buffer is cheap: a consumer may look away for
 //!   256 frames (≈ 0.3 s at 800 FPS) without losing one. Sixteen subscribers per stream:
@@ -80,7 +83,7 @@ pub mod qos {
     /// Frames: subscribers per stream.
     pub const FRAMES_MAX_SUBSCRIBERS: usize = 4;
     /// Frames: samples queued per subscriber before the oldest is overwritten.
-    pub const FRAMES_SUBSCRIBER_BUFFER: usize = 40;
+    pub const FRAMES_SUBSCRIBER_BUFFER: usize = 128;
     /// Frames: samples a subscriber may hold at once.
     pub const FRAMES_SUBSCRIBER_BORROWED: usize = 8;
     /// Frames: loans a producer may hold at once (capture double/triple buffering).

@@ -219,7 +219,7 @@ fn frames_overwritten_while_the_service_is_stopped_are_counted_and_visible() {
     let warm = exchange(&consumer, 5, 1, |i| send_seq(&mut p, i));
     assert_eq!(warm.len(), 5);
 
-    // Stopped, the service cannot take frames: its subscriber buffer keeps the newest 40.
+    // Stopped, the service cannot take frames: its subscriber buffer keeps the newest 128.
     svc.stop();
     let n = 3 * qos::FRAMES_SUBSCRIBER_BUFFER as u64;
     for i in 5..5 + n {

@@ -44,7 +44,7 @@ pub struct BenchArgs {
     #[arg(long, default_value_t = 2000)]
     pub grace_ms: u64,
     /// With rate 0: frames sent but not yet answered, at most (kept below the service's
-    /// 40-frame subscriber buffer, which overwrites its oldest frame when full).
+    /// 128-frame subscriber buffer, which overwrites its oldest frame when full).
     #[arg(long, default_value_t = 8)]
     pub in_flight: u64,
     /// Use a running service (at --prefix) instead of starting one.

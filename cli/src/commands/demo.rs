@@ -29,7 +29,7 @@ pub struct DemoArgs {
     #[arg(long, default_value_t = 200.0)]
     pub rate: f64,
     /// With --rate 0: frames sent but not yet answered, at most (kept below the service's
-    /// 40-frame subscriber buffer, which overwrites its oldest frame when full).
+    /// 128-frame subscriber buffer, which overwrites its oldest frame when full).
     #[arg(long, default_value_t = 8)]
     pub in_flight: u64,
     /// The exported model (relative paths also resolve against the workspace root).

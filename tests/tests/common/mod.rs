@@ -122,7 +122,7 @@ pub fn send_frame(producer: &mut Producer, i: u64, hint: HandHint) -> u64 {
 }
 
 /// Sends `n` frames made by `send` while keeping at most `window` unanswered (so the
-/// service's 40-frame subscriber buffer never overflows, whatever the scheduling), and
+/// service's 128-frame subscriber buffer never overflows, whatever the scheduling), and
 /// returns the `n` results in the order received.
 pub fn exchange(
     consumer: &Consumer,
