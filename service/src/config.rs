@@ -121,7 +121,8 @@ pub struct Config {
     /// Streams that show one hand, declared right.
     pub right_hands: Vec<u32>,
     /// While a stream has fewer hands tracked than `max-hands`, a frame looks for another
-    /// hand (a second automatic localization) at most this often, ms; 0: every frame.
+    /// hand (a second automatic localization, once the frame is answered) at most this often,
+    /// ms; 0: every frame.
     pub detect_interval_ms: u64,
     /// Confident frames of a hand whose regressed shapes are collected before the hand's
     /// shape is locked to their median (0: no lock-in; at most

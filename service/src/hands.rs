@@ -4,7 +4,9 @@
 //! A stream has up to `max-hands` tracks. Each frame, every fresh track seeds a crop of its
 //! own; a frame without one localizes automatically, and while fewer hands than allowed are
 //! tracked the worker also looks for a new hand (automatic localization with the tracked hands
-//! and their forearms masked out) at most every `detect-interval-ms`. When the frame's poses
+//! and their forearms masked out) at most every `detect-interval-ms`, once the frame is
+//! answered: a hand found there is assigned beside the frame's ([`StreamHands::assign_beside`])
+//! and cropped from the next frame on. When the frame's poses
 //! come back they are matched to the tracks by their centres: a hand within
 //! [`MATCH_MM`] of a track's last centre, seen at most [`ID_KEEP_NS`] ago, keeps that
 //! track's id (so an id survives the hand leaving the view for half a second), any other
@@ -159,9 +161,27 @@ impl StreamHands {
         max_hands: usize,
         out: &mut [Option<Assigned>],
     ) {
+        self.assign_beside(arrival, capture_ns, found, max_hands, out, &[]);
+    }
+
+    /// [`Self::assign`] for hands found after the frame's own were assigned (the search for
+    /// another hand runs once the frame is answered): the tracks with an id in `claimed`
+    /// (those the frame's hands went to) take none of them.
+    pub fn assign_beside(
+        &mut self,
+        arrival: u64,
+        capture_ns: u64,
+        found: &[FoundHand],
+        max_hands: usize,
+        out: &mut [Option<Assigned>],
+        claimed: &[u32],
+    ) {
         self.tracks
             .retain(|t| capture_ns.saturating_sub(t.capture_ns) <= ID_KEEP_NS);
         let mut taken = [false; 8];
+        for (k, t) in self.tracks.iter().enumerate().take(taken.len()) {
+            taken[k] = claimed.contains(&t.id);
+        }
         for (i, f) in found.iter().enumerate() {
             out[i] = None;
             let dup = found[..i]
@@ -422,6 +442,41 @@ mod tests {
         assert_eq!(out[0].unwrap().side, Handedness::LEFT);
         // One of three votes agrees: (1 + 1) / (3 + 2).
         assert!((out[0].unwrap().side_confidence - 0.4).abs() < 1e-6);
+    }
+
+    #[test]
+    fn a_hand_found_after_the_frame_takes_no_track_its_hands_went_to() {
+        let mut extra = found(110.0, None);
+        extra.extra = true;
+        let start = |s: &mut StreamHands, out: &mut [Option<Assigned>; 2]| {
+            s.assign(0, 0, &[found(0.0, None)], 2, out);
+            let a = out[0].unwrap().id;
+            s.assign(1, 33 * MS, &[found(10.0, Some(a))], 2, out);
+            a
+        };
+        // Unclaimed, the hand 100 mm from track a (within MATCH_MM) would be taken for it.
+        let mut s = StreamHands::default();
+        let mut out = [None; 2];
+        let a = start(&mut s, &mut out);
+        s.assign_beside(1, 33 * MS, &[extra], 2, &mut out, &[]);
+        assert_eq!(out[0].unwrap().id, a);
+        // Claimed by the frame's own hand: a new hand with an id and a lock-in of its own, and
+        // track a keeps the frame's pose.
+        let mut s = StreamHands::default();
+        let a = start(&mut s, &mut out);
+        s.assign_beside(1, 33 * MS, &[extra], 2, &mut out, &[a]);
+        let b = out[0].unwrap();
+        assert_ne!(b.id, a);
+        assert!(b.new_lock);
+        assert_eq!(s.tracks.len(), 2);
+        let track_a = s.tracks.iter().find(|t| t.id == a).unwrap();
+        assert_eq!(track_a.com.x, 10.0);
+        // Every track claimed and no room for more: the hand is dropped.
+        let mut far = found(400.0, None);
+        far.extra = true;
+        s.assign_beside(2, 66 * MS, &[far], 2, &mut out, &[a, b.id]);
+        assert!(out[0].is_none());
+        assert_eq!(s.tracks.len(), 2);
     }
 
     #[test]

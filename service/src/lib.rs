@@ -149,6 +149,9 @@ pub(crate) struct Counters {
     pub by_hint: AtomicU64,
     pub by_tracking: AtomicU64,
     pub by_automatic: AtomicU64,
+    /// Searches for another hand beside tracked ones, and the hands they found.
+    pub searches: AtomicU64,
+    pub searches_found: AtomicU64,
     /// Frames answered `late` (memory budget), all streams.
     pub memory_refused: AtomicU64,
     /// Bytes of every frame buffer that exists (pooled or in flight): what the budget bounds.
@@ -710,10 +713,13 @@ impl ServiceHandle {
         };
         let c = &self.counters;
         info!(
-            "localized by hint {}, tracking {}, automatic {}",
+            "localized by hint {}, tracking {}, automatic {}; searches for another hand {}, \
+             hands found {}",
             c.by_hint.load(Ordering::Relaxed),
             c.by_tracking.load(Ordering::Relaxed),
-            c.by_automatic.load(Ordering::Relaxed)
+            c.by_automatic.load(Ordering::Relaxed),
+            c.searches.load(Ordering::Relaxed),
+            c.searches_found.load(Ordering::Relaxed)
         );
         self._node.take();
         match failure {

@@ -13,7 +13,9 @@
 //! hand centre: the frame's hint (COM in uvd, or a box), else the stream's last pose
 //! (tracking, from a pose at most 250 ms older), else automatic; a tracked centre that finds
 //! nothing, or lies more than 100 mm from the last centre, falls back to automatic; nothing
-//! found → `no-hand` and the stream's track is dropped. The crops of a batch go
+//! found → `no-hand` and the stream's track is dropped. The periodic search for another hand
+//! beside the tracked ones runs after the batch is answered (`Worker::search_after`), so it
+//! adds nothing to a frame's latency. The crops of a batch go
 //! through the cascade at once; an error there answers those frames `model-error` and the
 //! worker carries on. Nothing on a frame's path panics the worker: panics from libtorch or
 //! the geometry are caught and answered too.
@@ -123,9 +125,20 @@ struct Pending {
     /// The frame's ground truth (validated by the receiver), for the result's error.
     ground_truth: GroundTruth,
     hands: [Option<HandSlot>; MAX_HANDS],
-    /// The frame looked for another hand.
-    searched: bool,
     max_hands: usize,
+}
+
+/// A frame whose search for another hand runs once the batch is answered: the tracked hands'
+/// answer does not wait for it, and a hand it finds is tracked from the next frame on.
+struct Deferred {
+    job: Job,
+    /// The tracks that seeded the frame's crops (their last poses are masked out).
+    seeds: [Option<HandTrack>; MAX_HANDS],
+    /// The centres of the hands the frame found, and the ids of the tracks they went to.
+    coms: [Option<Vector3<f64>>; MAX_HANDS],
+    claimed: [u32; MAX_HANDS],
+    max_hands: usize,
+    cfg_side: Option<Handedness>,
 }
 
 /// Everything one worker thread needs.
@@ -188,6 +201,8 @@ struct Buffers {
     /// estimated), and per batch entry its logit (NaN: not scored).
     side_entries: Vec<usize>,
     side_logits: Vec<f32>,
+    /// Frames of this batch whose search for another hand runs after their answer.
+    deferred: Vec<Deferred>,
 }
 
 impl Buffers {
@@ -224,6 +239,7 @@ impl Worker {
             failures: 0,
             side_entries: Vec::with_capacity(self.max_batch * MAX_HANDS),
             side_logits: vec![f32::NAN; self.max_batch * ENTRIES_PER_FRAME],
+            deferred: Vec::with_capacity(self.max_batch),
         };
         while self.collect(&mut b.batch) {
             self.process(&mut b);
@@ -446,6 +462,7 @@ impl Worker {
             }
         }
         b.pending = pending;
+        self.search_after(b);
     }
 
     /// Scores the plain crop of every hand whose side is being estimated with the model's
@@ -465,6 +482,12 @@ impl Worker {
                 }
             }
         }
+        self.score_sides(b, n);
+    }
+
+    /// Scores `b.side_entries` with the handedness classifier into `b.side_logits` (left NaN,
+    /// all `n`, when it fails: logged).
+    fn score_sides(&mut self, b: &mut Buffers, n: usize) {
         if b.side_entries.is_empty() {
             return;
         }
@@ -502,7 +525,7 @@ impl Worker {
     fn assemble(
         &self,
         p: Pending,
-        (estimates, frames, images, side_logits): (&[Estimate], &[CubeFrame], &[f32], &[f32]),
+        batch: BatchView,
         n: usize,
         inference_ns: u64,
         failure: Option<&(Reason, TextBuf)>,
@@ -517,58 +540,19 @@ impl Worker {
             return r;
         }
         self.faults.after_inference(r.sequence);
+        let (estimates, frames, images, _) = batch;
         let image = |e: usize| &images[e * INPUT_LEN..(e + 1) * INPUT_LEN];
-        let finite = |e: usize| {
-            estimates[e]
-                .joints_camera_mm
-                .iter()
-                .all(|j| j.iter().all(|v| (*v as f32).is_finite()))
-        };
-        let agreement =
-            |e: usize| depth_agreement(&frames[e], image(e), &estimates[e].joints_camera_mm);
         // Per hand: the run kept (the better fit of the two while estimating the side).
         let mut found: [Option<FoundHand>; MAX_HANDS] = [None; MAX_HANDS];
         let mut entries = [0usize; MAX_HANDS];
         let mut non_finite = false;
         let mut count = 0;
         for slot in p.hands.iter().flatten() {
-            let plain = finite(slot.entry).then(|| (slot.entry, agreement(slot.entry)));
-            let mirrored = slot
-                .mirrored
-                .and_then(|m| finite(m).then(|| (m, agreement(m))));
-            let (entry, confidence, ran_as, vote) = match (plain, mirrored) {
-                (Some((e, c)), None) => (e, c, slot.ran_as, None),
-                (None, Some((m, c))) => (m, c, Handedness::LEFT, Some(-c)),
-                (Some((e, c)), Some((m, cm))) => {
-                    // The classifier's logit when the model has one, else the depth
-                    // agreement's margin (right about three frames in four, DESIGN.md §5).
-                    let logit = side_logits.get(e).copied().filter(|z| z.is_finite());
-                    let vote = logit.unwrap_or(c - cm);
-                    if vote < 0.0 {
-                        (m, cm, Handedness::LEFT, Some(vote))
-                    } else {
-                        (e, c, Handedness::RIGHT, Some(vote))
-                    }
-                }
-                (None, None) => {
-                    non_finite = true;
-                    continue;
-                }
+            let Some((entry, hand)) = found_hand(slot, batch) else {
+                non_finite = true;
+                continue;
             };
-            let mut joints = estimates[entry].joints_camera_mm;
-            if ran_as == Handedness::LEFT {
-                mirror_x(&mut joints);
-            }
-            found[count] = Some(FoundHand {
-                com: slot.com,
-                joints,
-                confidence,
-                seeded_by: slot.seeded_by,
-                extra: slot.extra,
-                given: slot.given,
-                vote,
-                ran_as,
-            });
+            found[count] = Some(hand);
             entries[count] = entry;
             count += 1;
         }
@@ -596,9 +580,6 @@ impl Worker {
                 p.max_hands,
                 &mut assigned,
             );
-            if p.searched {
-                hands.detected(r.capture_ns);
-            }
         }
         let mut poses = [HandPose::default(); MAX_HANDS];
         let mut kept = 0;
@@ -830,6 +811,7 @@ impl Worker {
             || job.header.capture_ns < last_detect;
         let first_entry = b.frames.len();
         let margin = self.track_margin_mm;
+        let mut search_after = None;
         let outcome = catch_unwind(AssertUnwindSafe(|| {
             find_hands(b, &mut job, &seeds, max_hands, search_due, margin)
         }));
@@ -880,9 +862,11 @@ impl Worker {
                     result: r,
                     ground_truth: job.header.ground_truth,
                     hands: found.hands,
-                    searched: found.searched,
                     max_hands,
                 });
+                if found.search_after {
+                    search_after = Some(found.hands);
+                }
             }
             Ok(Err((status, reason, text))) => {
                 b.frames.truncate(first_entry);
@@ -915,7 +899,133 @@ impl Worker {
                 self.answer(si, job.arrival, r);
             }
         }
-        self.recycle(job.stream_idx, job.frame);
+        let Some(hands) = search_after else {
+            self.recycle(job.stream_idx, job.frame);
+            return;
+        };
+        // Marked now, so that no other frame of the stream searches meanwhile.
+        if let Some(mut h) = self.hands(si) {
+            h.detected(job.header.capture_ns);
+        }
+        let mut claimed = [0; MAX_HANDS];
+        for (dst, id) in claimed
+            .iter_mut()
+            .zip(hands.iter().flatten().flat_map(|h| h.seeded_by))
+        {
+            *dst = id;
+        }
+        b.deferred.push(Deferred {
+            job,
+            seeds,
+            coms: hands.map(|h| h.map(|h| h.com)),
+            claimed,
+            max_hands,
+            cfg_side,
+        });
+    }
+
+    /// The deferred searches for another hand of this batch's frames, whose answers are out.
+    /// A hand found runs through the cascade (both ways while its side is estimated) and,
+    /// agreeing with the depth well enough, becomes a track of its own: the next frame crops
+    /// it. A failure is logged and costs only the search.
+    fn search_after(&mut self, b: &mut Buffers) {
+        let mut deferred = std::mem::take(&mut b.deferred);
+        for mut d in deferred.drain(..) {
+            let searched = catch_unwind(AssertUnwindSafe(|| self.search_beside(b, &mut d)));
+            if searched.is_err() {
+                if b.log_this_failure() {
+                    error!(
+                        "worker {}: the search for another hand panicked on stream index {} \
+                         sequence {} (failure {})",
+                        self.id, d.job.stream_idx, d.job.header.sequence, b.failures
+                    );
+                }
+                b.localizer = Localizer::new(LocalizeConfig::default());
+                b.preprocessor = Preprocessor::new(CubeConfig::default());
+            }
+            self.recycle(d.job.stream_idx, d.job.frame);
+        }
+        b.deferred = deferred;
+    }
+
+    /// One frame's search for another hand (see [`Self::search_after`]).
+    fn search_beside(&mut self, b: &mut Buffers, d: &mut Deferred) {
+        self.counters.searches.fetch_add(1, Ordering::Relaxed);
+        let mut tracked: [&[Vector3<f64>]; MAX_HANDS] = [&[]; MAX_HANDS];
+        let mut n_tracked = 0;
+        for t in d.seeds.iter().flatten() {
+            tracked[n_tracked] = &t.joints[..];
+            n_tracked += 1;
+        }
+        b.frames.clear();
+        let Some(com) = search_extra(b, &mut d.job.frame, &tracked[..n_tracked], &d.coms) else {
+            return;
+        };
+        let mut hand = slot(push_crop(b), com, None, true);
+        hand.given = d.cfg_side.map(|side| (side, HandednessSource::CONFIG));
+        match hand.given {
+            Some((Handedness::LEFT, _)) => {
+                mirror_entry(b, hand.entry);
+                hand.ran_as = Handedness::LEFT;
+            }
+            Some(_) => {}
+            None => hand.mirrored = Some(push_mirrored(b, hand.entry)),
+        }
+        let n = b.frames.len();
+        let images = &b.images[..n * INPUT_LEN];
+        if let Err(e) = self
+            .estimator
+            .estimate(images, &b.frames, &mut b.estimates[..n])
+        {
+            if b.log_this_failure() {
+                warn!(
+                    "worker {}: the cascade failed on a hand found beside the tracked ones \
+                     (failure {}): {}",
+                    self.id,
+                    b.failures,
+                    crate::config::one_line(&e.to_string())
+                );
+            }
+            return;
+        }
+        b.side_logits[..n].fill(f32::NAN);
+        b.side_entries.clear();
+        if hand.mirrored.is_some() && self.estimator.has_handedness() {
+            b.side_entries.push(hand.entry);
+            self.score_sides(b, n);
+        }
+        let batch = (
+            &b.estimates[..n],
+            &b.frames[..],
+            &b.images[..n * INPUT_LEN],
+            &b.side_logits[..n],
+        );
+        let Some((_, found)) = found_hand(&hand, batch) else {
+            return;
+        };
+        let mut out = [None; MAX_HANDS];
+        let claimed: &[u32] = &d.claimed;
+        let (arrival, capture_ns) = (d.job.arrival, d.job.header.capture_ns);
+        if let Some(mut h) = self.hands(d.job.stream_idx) {
+            h.assign_beside(
+                arrival,
+                capture_ns,
+                &[found],
+                d.max_hands,
+                &mut out,
+                claimed,
+            );
+        }
+        let Some(a) = out[0] else {
+            return;
+        };
+        self.counters.searches_found.fetch_add(1, Ordering::Relaxed);
+        // A new hand's lock-in starts from nothing (its frames come from the next one on).
+        if let (true, Some(lock)) = (a.new_lock, &self.lock_in) {
+            if let Some(slot) = lock.locks.get(d.job.stream_idx * MAX_HANDS + a.lock_slot) {
+                slot.lock().unwrap_or_else(|e| e.into_inner()).restart();
+            }
+        }
     }
 }
 
@@ -958,8 +1068,8 @@ struct FoundCrops {
     hands: [Option<HandSlot>; MAX_HANDS],
     /// How the first hand's centre was found.
     source: Source,
-    /// The frame looked for another hand.
-    searched: bool,
+    /// The frame is to look for another hand once it is answered.
+    search_after: bool,
 }
 
 /// A slot for the crop just pushed at `entry` (as a right hand until the sides are known).
@@ -1022,7 +1132,7 @@ fn find_hands(
         Ok(FoundCrops {
             hands,
             source,
-            searched: false,
+            search_after: false,
         })
     };
     if let Some(centre) = hinted {
@@ -1070,46 +1180,103 @@ fn find_hands(
         return single(b, frame, centre, Source::Automatic);
     }
     // Another hand is searched for on frames of at most the search's size (its crop hides
-    // the tracked hands' pixels, a list that could grow as large as the frame).
-    let searched = n < max_hands && search_due && frame.pixels.len() <= MAX_SEARCH_POINTS;
-    if searched {
-        let mut tracked: [&[Vector3<f64>]; MAX_HANDS] = [&[]; MAX_HANDS];
-        for (dst, t) in tracked.iter_mut().zip(seeds.iter().flatten()) {
-            *dst = &t.joints[..];
-        }
-        let n_tracked = seeds.iter().flatten().count();
-        if let Ok(com) =
-            b.localizer
-                .automatic_beside(frame, &tracked[..n_tracked], CONNECTED_STEP_MM)
-        {
-            let apart = hands[..n]
-                .iter()
-                .flatten()
-                .all(|h: &HandSlot| (h.com - com).norm() >= SAME_HAND_MM);
-            // A region that spreads far beyond a hand is a wall or a body, not another hand.
-            let hand_sized = b.localizer.spread_beyond_hand(frame, &com) <= MAX_EXTRA_SPREAD;
-            // Its crop without the tracked hands: the region the search left out, marked
-            // again on every pixel (the search marked every second one).
-            if apart
-                && hand_sized
-                && b.localizer
-                    .mark_connected(frame, &tracked[..n_tracked], CONNECTED_STEP_MM)
-                    .is_ok()
-            {
-                hide_marked(frame, &b.localizer, &mut b.hidden);
-                let made = b.preprocessor.run(frame, &com, &mut b.crop).is_ok();
-                restore_hidden(frame, &mut b.hidden);
-                if made {
-                    hands[n] = Some(slot(push_crop(b), com, None, true));
-                }
-            }
-        }
-    }
+    // the tracked hands' pixels, a list that could grow as large as the frame), once the
+    // frame is answered (`Worker::search_after`).
+    let search_after = n < max_hands && search_due && frame.pixels.len() <= MAX_SEARCH_POINTS;
     Ok(FoundCrops {
         hands,
         source: Source::Tracking,
-        searched,
+        search_after,
     })
+}
+
+/// The search for another hand beside the tracked ones (`tracked`: their last poses): a
+/// centre at least [`SAME_HAND_MM`] from each of the frame's hands (`coms`) whose region is
+/// hand-sized, with its crop (made without the tracked hands' pixels) in the worker's crop.
+fn search_extra(
+    b: &mut Buffers,
+    frame: &mut DepthFrame,
+    tracked: &[&[Vector3<f64>]],
+    coms: &[Option<Vector3<f64>>],
+) -> Option<Vector3<f64>> {
+    let com = b
+        .localizer
+        .automatic_beside(frame, tracked, CONNECTED_STEP_MM)
+        .ok()?;
+    let apart = coms
+        .iter()
+        .flatten()
+        .all(|c| (c - com).norm() >= SAME_HAND_MM);
+    // A region that spreads far beyond a hand is a wall or a body, not another hand.
+    if !apart || b.localizer.spread_beyond_hand(frame, &com) > MAX_EXTRA_SPREAD {
+        return None;
+    }
+    // Its crop without the tracked hands: the region the search left out, marked again on
+    // every pixel (the search marked every second one).
+    b.localizer
+        .mark_connected(frame, tracked, CONNECTED_STEP_MM)
+        .ok()?;
+    hide_marked(frame, &b.localizer, &mut b.hidden);
+    let made = b.preprocessor.run(frame, &com, &mut b.crop).is_ok();
+    restore_hidden(frame, &mut b.hidden);
+    made.then_some(com)
+}
+
+/// A batch that ran: per entry its estimate, crop geometry and handedness logit (NaN: not
+/// scored), and the crops' images.
+type BatchView<'a> = (&'a [Estimate], &'a [CubeFrame], &'a [f32], &'a [f32]);
+
+/// A hand's run kept, with its entry: while its side is estimated, the side the classifier's
+/// logit votes for (else the depth agreement's margin); `None` when no run of it came back
+/// with finite joints.
+fn found_hand(
+    slot: &HandSlot,
+    (estimates, frames, images, side_logits): BatchView,
+) -> Option<(usize, FoundHand)> {
+    let image = |e: usize| &images[e * INPUT_LEN..(e + 1) * INPUT_LEN];
+    let finite = |e: usize| {
+        estimates[e]
+            .joints_camera_mm
+            .iter()
+            .all(|j| j.iter().all(|v| (*v as f32).is_finite()))
+    };
+    let agreement =
+        |e: usize| depth_agreement(&frames[e], image(e), &estimates[e].joints_camera_mm);
+    let plain = finite(slot.entry).then(|| (slot.entry, agreement(slot.entry)));
+    let mirrored = slot
+        .mirrored
+        .and_then(|m| finite(m).then(|| (m, agreement(m))));
+    let (entry, confidence, ran_as, vote) = match (plain, mirrored) {
+        (Some((e, c)), None) => (e, c, slot.ran_as, None),
+        (None, Some((m, c))) => (m, c, Handedness::LEFT, Some(-c)),
+        (Some((e, c)), Some((m, cm))) => {
+            // The classifier's logit when the model has one, else the depth agreement's
+            // margin (right about three frames in four, DESIGN.md §5).
+            let logit = side_logits.get(e).copied().filter(|z| z.is_finite());
+            let vote = logit.unwrap_or(c - cm);
+            if vote < 0.0 {
+                (m, cm, Handedness::LEFT, Some(vote))
+            } else {
+                (e, c, Handedness::RIGHT, Some(vote))
+            }
+        }
+        (None, None) => return None,
+    };
+    let mut joints = estimates[entry].joints_camera_mm;
+    if ran_as == Handedness::LEFT {
+        mirror_x(&mut joints);
+    }
+    let hand = FoundHand {
+        com: slot.com,
+        joints,
+        confidence,
+        seeded_by: slot.seeded_by,
+        extra: slot.extra,
+        given: slot.given,
+        vote,
+        ran_as,
+    };
+    Some((entry, hand))
 }
 
 /// The centre and crop of a tracked hand around its last pose, into the worker's crop; `None`
