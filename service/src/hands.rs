@@ -5,9 +5,9 @@
 //! own; a frame without one localizes automatically, and while fewer hands than allowed are
 //! tracked the worker also looks for a new hand (automatic localization with the tracked hands
 //! and their forearms masked out) at most every `detect-interval-ms`, once the frame is
-//! answered: a hand found there is assigned beside the frame's ([`StreamHands::assign_beside`])
-//! and cropped from the next frame on. When the frame's poses
-//! come back they are matched to the tracks by their centres: a hand within
+//! answered: a hand found there is assigned beside the frame's (`claimed` of
+//! [`StreamHands::assign`]) and cropped from the next frame on. When the frame's poses come
+//! back they are matched to the tracks by their centres: a hand within
 //! [`MATCH_MM`] of a track's last centre, seen at most [`ID_KEEP_NS`] ago, keeps that
 //! track's id (so an id survives the hand leaving the view for half a second), any other
 //! hand gets a new id.
@@ -152,22 +152,10 @@ impl StreamHands {
     /// Matches a frame's hands to the tracks and updates them; `None` for a hand that is
     /// dropped (an extra hand below the confidence bar, or a hand found twice). `max_hands`
     /// bounds the tracks. Runs under the stream's lock for frames in any order: a track's
-    /// pose is only replaced by a newer frame's.
+    /// pose is only replaced by a newer frame's. `claimed`: ids of tracks that take none of
+    /// these hands (for a hand found after the frame's own were assigned, by the search for
+    /// another hand that runs once the frame is answered: the tracks its hands went to).
     pub fn assign(
-        &mut self,
-        arrival: u64,
-        capture_ns: u64,
-        found: &[FoundHand],
-        max_hands: usize,
-        out: &mut [Option<Assigned>],
-    ) {
-        self.assign_beside(arrival, capture_ns, found, max_hands, out, &[]);
-    }
-
-    /// [`Self::assign`] for hands found after the frame's own were assigned (the search for
-    /// another hand runs once the frame is answered): the tracks with an id in `claimed`
-    /// (those the frame's hands went to) take none of them.
-    pub fn assign_beside(
         &mut self,
         arrival: u64,
         capture_ns: u64,
@@ -358,7 +346,14 @@ mod tests {
     fn ids_are_kept_while_tracked_and_for_half_a_second_after() {
         let mut s = StreamHands::default();
         let mut out = [None; 2];
-        s.assign(0, 0, &[found(0.0, None), found(300.0, None)], 2, &mut out);
+        s.assign(
+            0,
+            0,
+            &[found(0.0, None), found(300.0, None)],
+            2,
+            &mut out,
+            &[],
+        );
         let (a, b) = (out[0].unwrap().id, out[1].unwrap().id);
         assert_ne!(a, b);
         // Moved 50 mm, seeded by its track: same ids.
@@ -368,26 +363,29 @@ mod tests {
             &[found(50.0, Some(a)), found(320.0, Some(b))],
             2,
             &mut out,
+            &[],
         );
         assert_eq!((out[0].unwrap().id, out[1].unwrap().id), (a, b));
         // Hand b gone for 400 ms, back near where it was: its id again.
-        s.assign(2, 200 * MS, &[found(60.0, Some(a))], 2, &mut out);
+        s.assign(2, 200 * MS, &[found(60.0, Some(a))], 2, &mut out, &[]);
         s.assign(
             3,
             433 * MS,
             &[found(60.0, Some(a)), found(310.0, None)],
             2,
             &mut out,
+            &[],
         );
         assert_eq!(out[1].unwrap().id, b);
         // Gone for longer than 0.5 s: a new id.
-        s.assign(4, 500 * MS, &[found(60.0, Some(a))], 2, &mut out);
+        s.assign(4, 500 * MS, &[found(60.0, Some(a))], 2, &mut out, &[]);
         s.assign(
             5,
             1000 * MS,
             &[found(60.0, Some(a)), found(310.0, None)],
             2,
             &mut out,
+            &[],
         );
         let c = out[1].unwrap().id;
         assert!(c != a && c != b);
@@ -401,10 +399,17 @@ mod tests {
         let mut weak = found(300.0, None);
         weak.extra = true;
         weak.confidence = NEW_HAND_MIN_CONFIDENCE - 0.01;
-        s.assign(0, 0, &[found(0.0, None), weak], 2, &mut out);
+        s.assign(0, 0, &[found(0.0, None), weak], 2, &mut out, &[]);
         assert!(out[0].is_some() && out[1].is_none());
         assert_eq!(s.tracks.len(), 1);
-        s.assign(1, MS, &[found(0.0, None), found(30.0, None)], 2, &mut out);
+        s.assign(
+            1,
+            MS,
+            &[found(0.0, None), found(30.0, None)],
+            2,
+            &mut out,
+            &[],
+        );
         assert!(out[0].is_some() && out[1].is_none());
         assert_eq!(s.tracks.len(), 1);
     }
@@ -417,7 +422,7 @@ mod tests {
         l.vote = Some(-0.1);
         let r = found(0.0, None);
         for i in 0..HANDEDNESS_VOTES as u64 + 2 {
-            s.assign(i, i * MS, &[r, l], 2, &mut out);
+            s.assign(i, i * MS, &[r, l], 2, &mut out, &[]);
         }
         assert_eq!(out[0].unwrap().side, Handedness::RIGHT);
         assert_eq!(out[1].unwrap().side, Handedness::LEFT);
@@ -429,7 +434,7 @@ mod tests {
         let mut s = StreamHands::default();
         let mut r2 = found(300.0, None);
         r2.vote = Some(0.05);
-        s.assign(0, 0, &[r, r2], 2, &mut out);
+        s.assign(0, 0, &[r, r2], 2, &mut out, &[]);
         assert_eq!(out[0].unwrap().side, Handedness::RIGHT);
         assert_eq!(out[1].unwrap().side, Handedness::LEFT);
         // A clear frame outweighs two close ones: -0.3 after +0.1 + 0.1 is left.
@@ -437,7 +442,7 @@ mod tests {
         let mut h = found(0.0, None);
         for (i, m) in [0.1, 0.1, -0.3].into_iter().enumerate() {
             h.vote = Some(m);
-            s.assign(i as u64, i as u64 * MS, &[h], 2, &mut out);
+            s.assign(i as u64, i as u64 * MS, &[h], 2, &mut out, &[]);
         }
         assert_eq!(out[0].unwrap().side, Handedness::LEFT);
         // One of three votes agrees: (1 + 1) / (3 + 2).
@@ -449,22 +454,22 @@ mod tests {
         let mut extra = found(110.0, None);
         extra.extra = true;
         let start = |s: &mut StreamHands, out: &mut [Option<Assigned>; 2]| {
-            s.assign(0, 0, &[found(0.0, None)], 2, out);
+            s.assign(0, 0, &[found(0.0, None)], 2, out, &[]);
             let a = out[0].unwrap().id;
-            s.assign(1, 33 * MS, &[found(10.0, Some(a))], 2, out);
+            s.assign(1, 33 * MS, &[found(10.0, Some(a))], 2, out, &[]);
             a
         };
         // Unclaimed, the hand 100 mm from track a (within MATCH_MM) would be taken for it.
         let mut s = StreamHands::default();
         let mut out = [None; 2];
         let a = start(&mut s, &mut out);
-        s.assign_beside(1, 33 * MS, &[extra], 2, &mut out, &[]);
+        s.assign(1, 33 * MS, &[extra], 2, &mut out, &[]);
         assert_eq!(out[0].unwrap().id, a);
         // Claimed by the frame's own hand: a new hand with an id and a lock-in of its own, and
         // track a keeps the frame's pose.
         let mut s = StreamHands::default();
         let a = start(&mut s, &mut out);
-        s.assign_beside(1, 33 * MS, &[extra], 2, &mut out, &[a]);
+        s.assign(1, 33 * MS, &[extra], 2, &mut out, &[a]);
         let b = out[0].unwrap();
         assert_ne!(b.id, a);
         assert!(b.new_lock);
@@ -474,7 +479,7 @@ mod tests {
         // Every track claimed and no room for more: the hand is dropped.
         let mut far = found(400.0, None);
         far.extra = true;
-        s.assign_beside(2, 66 * MS, &[far], 2, &mut out, &[a, b.id]);
+        s.assign(2, 66 * MS, &[far], 2, &mut out, &[a, b.id]);
         assert!(out[0].is_none());
         assert_eq!(s.tracks.len(), 2);
     }
@@ -485,14 +490,14 @@ mod tests {
         let mut out = [None; 2];
         let mut h = found(0.0, None);
         h.given = Some((Handedness::LEFT, HandednessSource::CONFIG));
-        s.assign(0, 0, &[h], 1, &mut out);
+        s.assign(0, 0, &[h], 1, &mut out, &[]);
         let a = out[0].unwrap();
         assert_eq!(
             (a.side, a.source, a.side_confidence),
             (Handedness::LEFT, HandednessSource::CONFIG, 1.0)
         );
         // One hand allowed: a far hand in a later frame replaces the track (new id).
-        s.assign(1, 40 * MS, &[found(400.0, None)], 1, &mut out);
+        s.assign(1, 40 * MS, &[found(400.0, None)], 1, &mut out, &[]);
         assert_ne!(out[0].unwrap().id, a.id);
         assert_eq!(s.tracks.len(), 1);
     }

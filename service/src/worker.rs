@@ -579,6 +579,7 @@ impl Worker {
                 &found_list[..count],
                 p.max_hands,
                 &mut assigned,
+                &[],
             );
         }
         let mut poses = [HandPose::default(); MAX_HANDS];
@@ -1007,7 +1008,7 @@ impl Worker {
         let claimed: &[u32] = &d.claimed;
         let (arrival, capture_ns) = (d.job.arrival, d.job.header.capture_ns);
         if let Some(mut h) = self.hands(d.job.stream_idx) {
-            h.assign_beside(
+            h.assign(
                 arrival,
                 capture_ns,
                 &[found],
