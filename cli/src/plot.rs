@@ -306,8 +306,12 @@ pub fn plot_lines(
                     .map_err(|e| plot_err(&e))?
             };
             if text {
+                // The legend's sample is dashed like its line (two strokes with a gap).
+                let gap = if line.dashed { 11 } else { 7 };
                 drawn.label(line.label.clone()).legend(move |(x, y)| {
-                    PathElement::new([(x, y), (x + 18, y)], color.stroke_width(2))
+                    EmptyElement::at((x, y))
+                        + PathElement::new([(0, 0), (7, 0)], color.stroke_width(2))
+                        + PathElement::new([(gap, 0), (18, 0)], color.stroke_width(2))
                 });
             }
         }
