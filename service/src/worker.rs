@@ -134,9 +134,8 @@ struct Deferred {
     job: Job,
     /// The tracks that seeded the frame's crops (their last poses are masked out).
     seeds: [Option<HandTrack>; MAX_HANDS],
-    /// The centres of the hands the frame found, and the ids of the tracks they went to.
-    coms: [Option<Vector3<f64>>; MAX_HANDS],
-    claimed: [u32; MAX_HANDS],
+    /// The hands the frame found (their centres, and the tracks that seeded them).
+    hands: [Option<HandSlot>; MAX_HANDS],
     max_hands: usize,
     cfg_side: Option<Handedness>,
 }
@@ -908,18 +907,10 @@ impl Worker {
         if let Some(mut h) = self.hands(si) {
             h.detected(job.header.capture_ns);
         }
-        let mut claimed = [0; MAX_HANDS];
-        for (dst, id) in claimed
-            .iter_mut()
-            .zip(hands.iter().flatten().flat_map(|h| h.seeded_by))
-        {
-            *dst = id;
-        }
         b.deferred.push(Deferred {
             job,
             seeds,
-            coms: hands.map(|h| h.map(|h| h.com)),
-            claimed,
+            hands,
             max_hands,
             cfg_side,
         });
@@ -959,7 +950,7 @@ impl Worker {
             n_tracked += 1;
         }
         b.frames.clear();
-        let Some(com) = search_extra(b, &mut d.job.frame, &tracked[..n_tracked], &d.coms) else {
+        let Some(com) = search_extra(b, &mut d.job.frame, &tracked[..n_tracked], &d.hands) else {
             return;
         };
         let mut hand = slot(push_crop(b), com, None, true);
@@ -1005,7 +996,8 @@ impl Worker {
             return;
         };
         let mut out = [None; MAX_HANDS];
-        let claimed: &[u32] = &d.claimed;
+        // The tracks the frame's own hands went to (ids start at 1: 0 claims none).
+        let claimed = d.hands.map(|h| h.and_then(|h| h.seeded_by).unwrap_or(0));
         let (arrival, capture_ns) = (d.job.arrival, d.job.header.capture_ns);
         if let Some(mut h) = self.hands(d.job.stream_idx) {
             h.assign(
@@ -1014,7 +1006,7 @@ impl Worker {
                 &[found],
                 d.max_hands,
                 &mut out,
-                claimed,
+                &claimed,
             );
         }
         let Some(a) = out[0] else {
@@ -1192,22 +1184,22 @@ fn find_hands(
 }
 
 /// The search for another hand beside the tracked ones (`tracked`: their last poses): a
-/// centre at least [`SAME_HAND_MM`] from each of the frame's hands (`coms`) whose region is
+/// centre at least [`SAME_HAND_MM`] from each of the frame's hands (`found`) whose region is
 /// hand-sized, with its crop (made without the tracked hands' pixels) in the worker's crop.
 fn search_extra(
     b: &mut Buffers,
     frame: &mut DepthFrame,
     tracked: &[&[Vector3<f64>]],
-    coms: &[Option<Vector3<f64>>],
+    found: &[Option<HandSlot>],
 ) -> Option<Vector3<f64>> {
     let com = b
         .localizer
         .automatic_beside(frame, tracked, CONNECTED_STEP_MM)
         .ok()?;
-    let apart = coms
+    let apart = found
         .iter()
         .flatten()
-        .all(|c| (c - com).norm() >= SAME_HAND_MM);
+        .all(|h| (h.com - com).norm() >= SAME_HAND_MM);
     // A region that spreads far beyond a hand is a wall or a body, not another hand.
     if !apart || b.localizer.spread_beyond_hand(frame, &com) > MAX_EXTRA_SPREAD {
         return None;
