@@ -22,7 +22,8 @@
 //! worker-nice = 0         # nice value of the worker threads (above 0: receiver and
 //!                         # publisher wake up ahead of a busy worker)
 //! pin-workers = false     # pin worker i to CPU i (mod the CPUs this process may use)
-//! share-model = true      # one copy of the model's weights for all workers
+//! share-model = true      # one copy of the model's weights for all workers (the
+//!                         # searcher for another hand has its own)
 //! warm-caches = false     # an idle service re-runs the weights on a helper thread when a
 //!                         # frame arrives (p50 −0.3 ms at camera rates, +50 % CPU)
 //! device = "cpu"          # or "cuda"

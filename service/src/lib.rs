@@ -149,9 +149,11 @@ pub(crate) struct Counters {
     pub by_hint: AtomicU64,
     pub by_tracking: AtomicU64,
     pub by_automatic: AtomicU64,
-    /// Searches for another hand beside tracked ones, and the hands they found.
+    /// Searches for another hand beside tracked ones, the hands they found, and the searches
+    /// dropped because the searcher thread still had its queue full.
     pub searches: AtomicU64,
     pub searches_found: AtomicU64,
+    pub searches_skipped: AtomicU64,
     /// Frames answered `late` (memory budget), all streams.
     pub memory_refused: AtomicU64,
     /// Bytes of every frame buffer that exists (pooled or in flight): what the budget bounds.
@@ -400,7 +402,8 @@ impl Service {
             StatsSender::new(&node, &config.prefix).map_err(transport_error("stats publisher"))?;
 
         let queue = config.queue_capacity();
-        let in_flight = queue + config.workers * config.max_batch + 2;
+        // (+ the frames of the searches queued for the searcher, and the one it runs)
+        let in_flight = queue + config.workers * config.max_batch + 2 + worker::SEARCH_QUEUE + 1;
         let (jobs_tx, jobs_rx) = crossbeam_channel::bounded(queue);
         let (pool_tx, pool_rx) = crossbeam_channel::bounded(in_flight);
         let (answers_tx, answers_rx) = crossbeam_channel::bounded(in_flight + 1024);
@@ -475,13 +478,34 @@ impl Service {
         };
         let publisher = spawn("kh-publisher".into(), move || publisher.run())?;
 
-        let mut workers = Vec::with_capacity(config.workers);
+        let mut workers = Vec::with_capacity(config.workers + 1);
         let (warmed_tx, warmed_rx) = crossbeam_channel::bounded(config.workers);
-        for (id, estimator) in estimators.into_iter().enumerate() {
-            let w = worker::Worker {
+        // The periodic searches for another hand run on a thread of their own at the lowest
+        // priority (docs/DESIGN.md §5): an answer's publisher and consumer, woken while a
+        // search runs, take the core from it at once.
+        let searching = config.max_hands > 1
+            && config
+                .streams
+                .iter()
+                .any(|id| !config.left_hands.contains(id) && !config.right_hands.contains(id));
+        let (search_tx, search_rx) = crossbeam_channel::bounded(worker::SEARCH_QUEUE);
+        let (found_tx, found_rx) = crossbeam_channel::bounded(worker::SEARCH_QUEUE);
+        // A model of its own: libtorch's executor takes a lock per call on a shared module.
+        let search_estimator = searching.then(|| load(config.workers)).transpose()?;
+        let new_worker = |id: usize,
+                          estimator: Estimator,
+                          jobs: crossbeam_channel::Receiver<receiver::Job>,
+                          searches: Option<crossbeam_channel::Sender<worker::Deferred>>,
+                          found_tx: Option<crossbeam_channel::Sender<worker::FoundBeside>>,
+                          found_rx: crossbeam_channel::Receiver<worker::FoundBeside>,
+                          warmed: crossbeam_channel::Sender<()>| {
+            worker::Worker {
                 id,
                 estimator,
-                jobs: jobs_rx.clone(),
+                jobs,
+                searches,
+                found_tx,
+                found_rx,
                 pool: pool_tx.clone(),
                 answers: answers_tx.clone(),
                 tracks: Arc::clone(&tracks),
@@ -538,10 +562,41 @@ impl Service {
                     }),
                 }),
                 faults,
-                warmed: warmed_tx.clone(),
-            };
+                warmed,
+            }
+        };
+        for (id, estimator) in estimators.into_iter().enumerate() {
+            let searches = searching.then(|| search_tx.clone());
+            let w = new_worker(
+                id,
+                estimator,
+                jobs_rx.clone(),
+                searches,
+                None,
+                found_rx.clone(),
+                warmed_tx.clone(),
+            );
             workers.push(spawn(format!("kh-worker-{id}"), move || w.run())?);
         }
+        if let Some(estimator) = search_estimator {
+            // It takes no frames and signals no warm-up of its own (it is not needed to serve).
+            let (warmed, _) = crossbeam_channel::bounded(1);
+            let id = config.workers;
+            use crossbeam_channel::never;
+            let s = new_worker(
+                id,
+                estimator,
+                never(),
+                None,
+                Some(found_tx),
+                never(),
+                warmed,
+            );
+            workers.push(spawn("kh-search".into(), move || {
+                s.run_searches(search_rx)
+            })?);
+        }
+        drop((search_tx, found_rx));
         drop((jobs_rx, pool_tx, warmed_tx));
         // Frames are taken only once every worker has warmed up on its own thread, so the
         // first ones do not queue behind the warm-up. A worker that ended early closes its
@@ -714,12 +769,13 @@ impl ServiceHandle {
         let c = &self.counters;
         info!(
             "localized by hint {}, tracking {}, automatic {}; searches for another hand {}, \
-             hands found {}",
+             hands found {}, searches skipped (searcher busy) {}",
             c.by_hint.load(Ordering::Relaxed),
             c.by_tracking.load(Ordering::Relaxed),
             c.by_automatic.load(Ordering::Relaxed),
             c.searches.load(Ordering::Relaxed),
-            c.searches_found.load(Ordering::Relaxed)
+            c.searches_found.load(Ordering::Relaxed),
+            c.searches_skipped.load(Ordering::Relaxed)
         );
         self._node.take();
         match failure {

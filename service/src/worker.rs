@@ -14,9 +14,9 @@
 //! (tracking, from a pose at most 250 ms older), else automatic; a tracked centre that finds
 //! nothing, or lies more than 100 mm from the last centre, falls back to automatic; nothing
 //! found → `no-hand` and the stream's track is dropped. The periodic search for another hand
-//! beside the tracked ones runs after the batch is answered (`Worker::search_after`), so it
-//! adds nothing to a frame's latency. The crops of a batch go
-//! through the cascade at once; an error there answers those frames `model-error` and the
+//! beside the tracked ones runs after the batch is answered, on the searcher thread at idle
+//! priority (`Worker::run_searches`), so it adds nothing to a frame's latency. The crops of a
+//! batch go through the cascade at once; an error there answers those frames `model-error` and the
 //! worker carries on. Nothing on a frame's path panics the worker: panics from libtorch or
 //! the geometry are caught and answered too.
 
@@ -128,9 +128,16 @@ struct Pending {
     max_hands: usize,
 }
 
+/// Searches queued for the searcher thread at most; one more finds the queue full and is
+/// dropped (the stream searches again an interval later). Each holds its frame's buffer.
+pub(crate) const SEARCH_QUEUE: usize = 4;
+
+/// Nice value of the searcher thread where `SCHED_IDLE` is refused ([`lowest_priority`]).
+const SEARCH_NICE: i32 = 19;
+
 /// A frame whose search for another hand runs once the batch is answered: the tracked hands'
 /// answer does not wait for it, and a hand it finds is tracked from the next frame on.
-struct Deferred {
+pub(crate) struct Deferred {
     job: Job,
     /// The tracks that seeded the frame's crops (their last poses are masked out).
     seeds: [Option<HandTrack>; MAX_HANDS],
@@ -140,11 +147,31 @@ struct Deferred {
     cfg_side: Option<Handedness>,
 }
 
+/// A hand the searcher found, on its way to a worker, which makes it a track
+/// ([`Worker::track_found`]): the searcher, preempted at any moment, never holds a lock that
+/// a worker waits on.
+pub(crate) struct FoundBeside {
+    stream_idx: usize,
+    arrival: u64,
+    capture_ns: u64,
+    hand: FoundHand,
+    max_hands: usize,
+    /// The tracks that cannot take it: those the frame's own hands went to.
+    claimed: [u32; MAX_HANDS],
+}
+
 /// Everything one worker thread needs.
 pub(crate) struct Worker {
     pub id: usize,
     pub estimator: Estimator,
     pub jobs: Receiver<Job>,
+    /// Where this worker's deferred searches go: the searcher thread (`None`: run here, once
+    /// the batch is answered; the searcher itself has none).
+    pub searches: Option<Sender<Deferred>>,
+    /// The searcher's hands for the workers to track (`Some` on the searcher only); every
+    /// batch first takes what has come.
+    pub found_tx: Option<Sender<FoundBeside>>,
+    pub found_rx: Receiver<FoundBeside>,
     pub pool: Sender<DepthFrame>,
     pub answers: Sender<Answer>,
     pub tracks: Tracks,
@@ -223,25 +250,46 @@ impl Worker {
         }
         crate::receiver::release_free_memory();
         let _ = self.warmed.send(());
+        let mut b = self.buffers(self.max_batch);
+        while self.collect(&mut b.batch) {
+            self.process(&mut b);
+        }
+    }
+
+    /// The searcher thread, at the lowest priority ([`lowest_priority`]): runs the deferred
+    /// searches the workers hand over until every worker is gone.
+    pub fn run_searches(mut self, searches: Receiver<Deferred>) {
+        tch::set_num_threads(self.torch_threads as i32);
+        lowest_priority();
+        // A found hand runs as one crop, both ways while its side is estimated.
+        if let Err(e) = crate::warm_up(&mut self.estimator, 2, false) {
+            warn!("searcher: warm-up failed: {e}");
+        }
+        let mut b = self.buffers(1);
+        for d in searches.iter() {
+            b.deferred.push(d);
+            self.search_after(&mut b);
+        }
+    }
+
+    /// The buffers for batches of up to `max_batch` frames.
+    fn buffers(&self, max_batch: usize) -> Buffers {
         let cube = CubeConfig::default();
-        let mut b = Buffers {
+        Buffers {
             localizer: Localizer::new(LocalizeConfig::default()),
             preprocessor: Preprocessor::new(cube),
             crop: Crop::new(cube),
-            batch: Vec::with_capacity(self.max_batch),
-            images: vec![0.0; self.max_batch * ENTRIES_PER_FRAME * INPUT_LEN],
-            frames: Vec::with_capacity(self.max_batch * ENTRIES_PER_FRAME),
-            estimates: vec![Estimate::default(); self.max_batch * ENTRIES_PER_FRAME],
-            pending: Vec::with_capacity(self.max_batch),
+            batch: Vec::with_capacity(max_batch),
+            images: vec![0.0; max_batch * ENTRIES_PER_FRAME * INPUT_LEN],
+            frames: Vec::with_capacity(max_batch * ENTRIES_PER_FRAME),
+            estimates: vec![Estimate::default(); max_batch * ENTRIES_PER_FRAME],
+            pending: Vec::with_capacity(max_batch),
             hidden: Vec::new(),
             newest: vec![None; self.newest_first.len()],
             failures: 0,
-            side_entries: Vec::with_capacity(self.max_batch * MAX_HANDS),
-            side_logits: vec![f32::NAN; self.max_batch * ENTRIES_PER_FRAME],
-            deferred: Vec::with_capacity(self.max_batch),
-        };
-        while self.collect(&mut b.batch) {
-            self.process(&mut b);
+            side_entries: Vec::with_capacity(max_batch * MAX_HANDS),
+            side_logits: vec![f32::NAN; max_batch * ENTRIES_PER_FRAME],
+            deferred: Vec::with_capacity(max_batch),
         }
     }
 
@@ -362,6 +410,9 @@ impl Worker {
     }
 
     fn process(&mut self, b: &mut Buffers) {
+        while let Ok(f) = self.found_rx.try_recv() {
+            self.track_found(f);
+        }
         b.frames.clear();
         b.pending.clear();
         b.newest.fill(None);
@@ -461,7 +512,34 @@ impl Worker {
             }
         }
         b.pending = pending;
-        self.search_after(b);
+        self.hand_over_searches(b);
+    }
+
+    /// This batch's deferred searches go to the searcher thread; one that finds its queue full
+    /// is dropped (its frame recycled); without a searcher they run here.
+    fn hand_over_searches(&mut self, b: &mut Buffers) {
+        if let Some(searches) = &self.searches {
+            let mut deferred = std::mem::take(&mut b.deferred);
+            for d in deferred.drain(..) {
+                match searches.try_send(d) {
+                    Ok(()) => {}
+                    Err(crossbeam_channel::TrySendError::Full(d)) => {
+                        self.counters
+                            .searches_skipped
+                            .fetch_add(1, Ordering::Relaxed);
+                        self.recycle(d.job.stream_idx, d.job.frame);
+                    }
+                    // The searcher ended (it panicked): the search runs here.
+                    Err(crossbeam_channel::TrySendError::Disconnected(d)) => b.deferred.push(d),
+                }
+            }
+            if b.deferred.is_empty() {
+                b.deferred = deferred; // keep the capacity
+            }
+        }
+        if !b.deferred.is_empty() {
+            self.search_after(b);
+        }
     }
 
     /// Scores the plain crop of every hand whose side is being estimated with the model's
@@ -995,18 +1073,34 @@ impl Worker {
         let Some((_, found)) = found_hand(&hand, batch) else {
             return;
         };
+        let f = FoundBeside {
+            stream_idx: d.job.stream_idx,
+            arrival: d.job.arrival,
+            capture_ns: d.job.header.capture_ns,
+            hand: found,
+            max_hands: d.max_hands,
+            // The tracks the frame's own hands went to (ids start at 1: 0 claims none).
+            claimed: d.hands.map(|h| h.and_then(|h| h.seeded_by).unwrap_or(0)),
+        };
+        match &self.found_tx {
+            // Full only while no frame comes to take them: the hand is found again later.
+            Some(tx) => drop(tx.try_send(f)),
+            None => self.track_found(f),
+        }
+    }
+
+    /// A hand found beside the tracked ones becomes a track of its own (none of the tracks its
+    /// frame's hands went to can take it), unless no room is left; its lock-in starts anew.
+    fn track_found(&self, f: FoundBeside) {
         let mut out = [None; MAX_HANDS];
-        // The tracks the frame's own hands went to (ids start at 1: 0 claims none).
-        let claimed = d.hands.map(|h| h.and_then(|h| h.seeded_by).unwrap_or(0));
-        let (arrival, capture_ns) = (d.job.arrival, d.job.header.capture_ns);
-        if let Some(mut h) = self.hands(d.job.stream_idx) {
+        if let Some(mut h) = self.hands(f.stream_idx) {
             h.assign(
-                arrival,
-                capture_ns,
-                &[found],
-                d.max_hands,
+                f.arrival,
+                f.capture_ns,
+                &[f.hand],
+                f.max_hands,
                 &mut out,
-                &claimed,
+                &f.claimed,
             );
         }
         let Some(a) = out[0] else {
@@ -1015,10 +1109,30 @@ impl Worker {
         self.counters.searches_found.fetch_add(1, Ordering::Relaxed);
         // A new hand's lock-in starts from nothing (its frames come from the next one on).
         if let (true, Some(lock)) = (a.new_lock, &self.lock_in) {
-            if let Some(slot) = lock.locks.get(d.job.stream_idx * MAX_HANDS + a.lock_slot) {
+            if let Some(slot) = lock.locks.get(f.stream_idx * MAX_HANDS + a.lock_slot) {
                 slot.lock().unwrap_or_else(|e| e.into_inner()).restart();
             }
         }
+    }
+}
+
+/// Puts the calling thread under `SCHED_IDLE`, the lowest priority Linux has: a thread of normal
+/// priority woken on its core preempts it at once, and a core that runs only it counts as idle
+/// when a woken thread is placed (a high nice value does neither: the running thread keeps its
+/// slice). Where that fails, nice 19. A thread may always lower its priority, never raise it
+/// back unprivileged, hence a thread of its own.
+fn lowest_priority() {
+    let param = libc::sched_param { sched_priority: 0 };
+    // SAFETY: pid 0 is the calling thread; `param` is a valid sched_param for SCHED_IDLE.
+    let rc = unsafe { libc::sched_setscheduler(0, libc::SCHED_IDLE, &param) };
+    if rc == 0 {
+        return;
+    }
+    let e = std::io::Error::last_os_error();
+    let tid = rustix::thread::gettid();
+    match rustix::process::setpriority_process(Some(tid), SEARCH_NICE) {
+        Ok(()) => warn!("searcher: cannot run as SCHED_IDLE ({e}): at nice {SEARCH_NICE}"),
+        Err(n) => warn!("searcher: cannot run as SCHED_IDLE ({e}) nor at nice {SEARCH_NICE} ({n})"),
     }
 }
 

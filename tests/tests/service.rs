@@ -2,7 +2,7 @@
 //! cascade: every frame answered once and in order, several consumers of one stream, a burst
 //! from a producer that exits at once, malformed frames, a bad model, two streams, a killed
 //! consumer, overload under a small budget, a newest-first stream, a smoothed stream, a killed
-//! and restarted service.
+//! and restarted service, the search for another hand on its idle-priority thread.
 //!
 //! Every test uses its own iceoryx2 prefix, bounds every wait, and kills its children when it
 //! ends, passing or failing ([`Proc`]). The tests take turns (one service at a time), so the
@@ -786,6 +786,102 @@ fn a_killed_and_restarted_service_needs_no_clean_up() {
     for _ in 0..5 {
         assert_eq!(round_trip(&mut p, RESULT_WAIT), Some(Status::OK));
     }
+}
+
+/// Per thread of `pid`: its name and scheduling policy (`/proc/PID/task/TID/stat` field 41).
+fn threads_of(pid: u32) -> Vec<(String, u32)> {
+    let mut out = Vec::new();
+    for t in std::fs::read_dir(format!("/proc/{pid}/task")).expect("the service's threads") {
+        let dir = t.expect("a thread").path();
+        let (Ok(comm), Ok(stat)) = (
+            std::fs::read_to_string(dir.join("comm")),
+            std::fs::read_to_string(dir.join("stat")),
+        ) else {
+            continue; // ended meanwhile
+        };
+        // Fields after the name's closing parenthesis start at field 3.
+        let after = &stat[stat.rfind(')').expect("stat has a name") + 1..];
+        let policy = after
+            .split_whitespace()
+            .nth(41 - 3)
+            .and_then(|f| f.parse().ok())
+            .expect("a policy field");
+        out.push((comm.trim().to_string(), policy));
+    }
+    out
+}
+
+/// The number after `key` in the service's summary log line.
+fn logged_count(stderr: &str, key: &str) -> u64 {
+    stderr
+        .split(key)
+        .nth(1)
+        .and_then(|s| {
+            s.split(|c: char| !c.is_ascii_digit())
+                .find(|w| !w.is_empty())
+        })
+        .and_then(|w| w.parse().ok())
+        .unwrap_or_else(|| panic!("no {key:?} in:\n{stderr}"))
+}
+
+#[test]
+fn the_search_for_another_hand_runs_on_a_thread_of_idle_priority_and_the_frames_go_on() {
+    const SCHED_OTHER: u32 = 0;
+    const SCHED_IDLE: u32 = 5;
+    let _turn = serial();
+    let prefix = unique_prefix("svc-search");
+    // Room for a second hand, and a search on every tracked frame.
+    let mut svc = service(
+        &prefix,
+        &["--latency-budget-ms", "30000", "--detect-interval-ms", "0"],
+    );
+    let threads = threads_of(svc.pid());
+    let policy = |name: &str| {
+        let found: Vec<u32> = threads
+            .iter()
+            .filter(|(n, _)| n.starts_with(name))
+            .map(|(_, p)| *p)
+            .collect();
+        assert!(!found.is_empty(), "no thread {name}: {threads:?}");
+        found
+    };
+    assert_eq!(policy("kh-search"), [SCHED_IDLE], "{threads:?}");
+    assert_eq!(policy("kh-worker-"), [SCHED_OTHER; 2], "{threads:?}");
+    assert_eq!(policy("kh-publisher"), [SCHED_OTHER], "{threads:?}");
+
+    let consumer = Consumer::new(&prefix, 0).expect("consumer");
+    let mut p = producer(&prefix, 0);
+    const N: u64 = 40;
+    let results = exchange(&consumer, N, 4, |i| send_frame(&mut p, i, HandHint::none()));
+    assert_in_order(&results, 0);
+    assert!(
+        results.iter().all(|r| r.status == Status::OK),
+        "{}",
+        status_counts(&results)
+    );
+    svc.signal("TERM");
+    assert!(svc.wait(STARTUP).success());
+    let stderr = svc.stderr_text();
+    // Every frame localized by tracking searches beside its hand (one blob: nothing found),
+    // on the searcher or, while its queue is full, skipped; a frame found automatically
+    // does not (the untrained model loses the blob now and then).
+    let tracked = logged_count(&stderr, "tracking ");
+    let searched = logged_count(&stderr, "searches for another hand ");
+    let skipped = logged_count(&stderr, "searches skipped (searcher busy) ");
+    assert!(tracked > 0, "{stderr}");
+    assert_eq!(searched + skipped, tracked, "{stderr}");
+    assert!(searched > 0, "{stderr}");
+    assert_eq!(logged_count(&stderr, "hands found "), 0, "{stderr}");
+
+    // One hand at most: no room for another, no searcher.
+    let prefix = unique_prefix("svc-nosearch");
+    let svc = service(&prefix, &["--max-hands", "1"]);
+    let threads = threads_of(svc.pid());
+    assert!(threads.iter().all(|(n, _)| n != "kh-search"), "{threads:?}");
+    assert!(
+        threads.iter().any(|(n, _)| n == "kh-worker-0"),
+        "{threads:?}"
+    );
 }
 
 /// The results of `n` frames of the rendered hand (one at a time) from a service started
