@@ -238,6 +238,9 @@ pub struct ServiceHandle {
     counters: Arc<Counters>,
     receiver: Option<JoinHandle<Result<(), ServiceError>>>,
     workers: Vec<JoinHandle<()>>,
+    /// The searcher for another hand: not needed to serve (without it a worker searches
+    /// itself), so its end neither stops the service nor fails the join.
+    searcher: Option<JoinHandle<()>>,
     warmer: Option<JoinHandle<()>>,
     publisher: Option<JoinHandle<Summary>>,
     // Dropped after the threads are joined (their ports belong to it).
@@ -478,7 +481,7 @@ impl Service {
         };
         let publisher = spawn("kh-publisher".into(), move || publisher.run())?;
 
-        let mut workers = Vec::with_capacity(config.workers + 1);
+        let mut workers = Vec::with_capacity(config.workers);
         let (warmed_tx, warmed_rx) = crossbeam_channel::bounded(config.workers);
         // The periodic searches for another hand run on a thread of their own at the lowest
         // priority (docs/DESIGN.md §5): an answer's publisher and consumer, woken while a
@@ -578,6 +581,7 @@ impl Service {
             );
             workers.push(spawn(format!("kh-worker-{id}"), move || w.run())?);
         }
+        let mut searcher = None;
         if let Some(estimator) = search_estimator {
             // It takes no frames and signals no warm-up of its own (it is not needed to serve).
             let (warmed, _) = crossbeam_channel::bounded(1);
@@ -592,7 +596,7 @@ impl Service {
                 never(),
                 warmed,
             );
-            workers.push(spawn("kh-search".into(), move || {
+            searcher = Some(spawn("kh-search".into(), move || {
                 s.run_searches(search_rx)
             })?);
         }
@@ -697,6 +701,7 @@ impl Service {
             counters,
             receiver: Some(receiver),
             workers,
+            searcher,
             warmer: warm_thread,
             publisher: Some(publisher),
             _node: Some(node),
@@ -758,6 +763,12 @@ impl ServiceHandle {
             if w.join().is_err() {
                 warn!("worker {i} panicked");
                 failure.get_or_insert(ServiceError::Thread(format!("worker {i} panicked")));
+            }
+        }
+        // It ends once every worker is gone (they hold its queue's senders).
+        if let Some(s) = self.searcher.take() {
+            if s.join().is_err() {
+                warn!("the searcher for another hand panicked (the workers searched instead)");
             }
         }
         let summary = match self.publisher.take() {
