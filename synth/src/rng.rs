@@ -41,6 +41,8 @@ pub(crate) mod stream {
     pub const TWO_HANDS: u64 = 0x0032_4841_4E44;
     /// The frame seed of the second hand of a two-hand frame.
     pub const SECOND_HAND: u64 = 0x0032_4E44;
+    /// Another view of a given hand ([`crate::sampler::FrameSampler::reviewed`]).
+    pub const VIEW: u64 = 0x5649_4557;
 }
 
 /// xoshiro256++: fast, small state, good statistical quality; not cryptographic.

@@ -632,6 +632,42 @@ impl FrameSampler {
             let dims = HandDimensions::for_shape(shape);
             fit_contact(&self.model, &self.limits, &mut params, f, &dims, &prior, 4);
         }
+        let arm = self.view_and_place(view, &mut params, rng);
+        SampledHand {
+            params,
+            gesture,
+            view,
+            arm,
+        }
+    }
+
+    /// Another view of a given hand: its shape and angles kept, its rotation and position
+    /// (Λ[0..6]) drawn as [`Self::sample`] draws them, from `(seed, frame_seed, index)`; the
+    /// forearm's wrist angles returned. For telling a test set's poses from its views (real
+    /// poses, the sampler's views).
+    pub fn reviewed(
+        &self,
+        params: &HandParams,
+        seed: u64,
+        frame_seed: u64,
+        index: u64,
+    ) -> (HandParams, ArmPose) {
+        let mut rng = SynthRng::from_parts(&[stream::VIEW, seed, frame_seed, index]);
+        let view = ViewKind::ALL[weighted_choice(&mut rng, &self.config.view_weights)];
+        let mut p = *params;
+        let arm = self.view_and_place(view, &mut p, &mut rng);
+        (p, arm)
+    }
+
+    /// Draws a view of kind `view` and the wrist's angles, then sets Λ's rotation and places
+    /// the hand in the image ([`Self::place`]).
+    fn view_and_place<R: Rng + ?Sized>(
+        &self,
+        view: ViewKind,
+        params: &mut HandParams,
+        rng: &mut R,
+    ) -> ArmPose {
+        let cfg = &self.config;
         let mut draw = self.view_draw(view, rng);
         let mut arm = ArmPose {
             wrist_flexion_rad: uniform(rng, cfg.wrist_flexion_rad),
@@ -646,15 +682,11 @@ impl FrameSampler {
         }
         let rot = draw.rotation();
         params.0[3..6].copy_from_slice(rot.scaled_axis().as_slice());
-        let rel = self.model.fkine(&params);
-        let t = self.place(&rel, hand_size(shape), rng);
+        params.0[0..3].fill(0.0);
+        let rel = self.model.fkine(params);
+        let t = self.place(&rel, hand_size(&params.shape()), rng);
         params.0[0..3].copy_from_slice(t.as_slice());
-        SampledHand {
-            params,
-            gesture,
-            view,
-            arm,
-        }
+        arm
     }
 
     /// The 25 angles (rad) of a gesture: template, couplings, noise, clamped to the limits.
@@ -870,6 +902,29 @@ fn solve_thumb_template(model: &HandModel, limits: &JointLimits, g: Gesture) -> 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn another_view_of_a_hand_keeps_its_shape_and_angles_and_keeps_it_in_the_image() {
+        let k = Intrinsics::NYU;
+        let s = FrameSampler::new(SamplerConfig::new(k)).unwrap();
+        for i in 0..50 {
+            let hand = s.sample(3, i % 5, 0, u64::from(i)).params;
+            let (p, _) = s.reviewed(&hand, 3, 0, u64::from(i));
+            assert_eq!(p.0[6..], hand.0[6..], "shape and angles kept");
+            assert_ne!(p.0[..6], hand.0[..6], "a view of its own");
+            assert_eq!(
+                s.reviewed(&hand, 3, 0, u64::from(i)).0 .0,
+                p.0,
+                "the same draw"
+            );
+            for j in s.model().fkine(&p).iter() {
+                let (u, v) = (k.fx * j.x / j.z + k.cx, k.fy * j.y / j.z + k.cy);
+                assert!(j.z > 100.0, "{j:?}");
+                assert!((0.0..f64::from(k.width)).contains(&u), "u {u}");
+                assert!((0.0..f64::from(k.height)).contains(&v), "v {v}");
+            }
+        }
+    }
 
     #[test]
     fn contact_gestures_bring_the_thumb_to_the_index_tip() {

@@ -196,7 +196,10 @@ pub fn fit_params(path: &PathBuf) -> Result<Vec<Vec<HandParams>>> {
             Ok(p)
         })
         .collect::<Result<_>>()?;
+    // `params` holds the subjects' frames one after the other; a subject's start and end are
+    // frame numbers of the labels file (a fit of 2440..8252 has 5812 rows from row 0).
     let mut out = Vec::new();
+    let mut row = 0;
     for s in v["subjects"]
         .as_array()
         .context("the report has no \"subjects\"")?
@@ -206,10 +209,44 @@ pub fn fit_params(path: &PathBuf) -> Result<Vec<Vec<HandParams>>> {
             s["end"].as_u64().context("subject end")? as usize,
         );
         ensure!(
-            a < b && b <= params.len(),
-            "subject range {a}..{b} out of the frames"
+            a < b && row + (b - a) <= params.len(),
+            "subject range {a}..{b} out of the report's {} frames",
+            params.len()
         );
-        out.push(params[a..b].to_vec());
+        out.push(params[row..row + (b - a)].to_vec());
+        row += b - a;
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_fit_of_later_frames_gives_each_subject_its_own_rows() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("fit.json");
+        // Three rows: frames 2440..2442 (subject 0) and 5000..5001 (subject 1).
+        let rows: Vec<Vec<f64>> = (0..3).map(|i| vec![i as f64; N_PARAMS]).collect();
+        let report = serde_json::json!({
+            "subjects": [{"start": 2440, "end": 2442}, {"start": 5000, "end": 5001}],
+            "params": rows,
+        });
+        std::fs::write(&path, report.to_string()).unwrap();
+        let got = fit_params(&path).unwrap();
+        let firsts: Vec<Vec<f64>> = got
+            .iter()
+            .map(|s| s.iter().map(|p| p.0[0]).collect())
+            .collect();
+        assert_eq!(firsts, [vec![0.0, 1.0], vec![2.0]]);
+        // One subject more than the rows hold.
+        let report = serde_json::json!({
+            "subjects": [{"start": 0, "end": 2}, {"start": 2, "end": 4}],
+            "params": rows,
+        });
+        std::fs::write(&path, report.to_string()).unwrap();
+        let e = fit_params(&path).unwrap_err().to_string();
+        assert!(e.contains("2..4 out of the report's 3 frames"), "{e}");
+    }
 }

@@ -75,6 +75,11 @@ pub struct SynthArgs {
     /// id seed·1000 + k.
     #[arg(long, conflicts_with_all = ["subjects", "frames_per_subject", "spread"])]
     from_fit: Option<PathBuf>,
+    /// With --from-fit: keep each hand's shape and angles, but draw its view and position as
+    /// the sampler does (view kinds, --max-tilt-deg, distances): the fit's poses seen from
+    /// the training data's views, to tell a real-pose test set's poses from its views.
+    #[arg(long, requires = "from_fit")]
+    resample_views: bool,
     /// Frame seed: poses, views and noise (another value gives other frames of the same
     /// subjects).
     #[arg(long, default_value_t = 0)]
@@ -144,6 +149,8 @@ struct SynthManifest {
     poses: &'static str,
     /// The fit report the hands came from (--from-fit).
     from_fit: Option<String>,
+    /// Their views and positions drawn by the sampler instead (--resample-views).
+    resample_views: bool,
     /// Per subject (in order): the id and the wrist-to-middle-fingertip length, mm.
     subject_hand_length_mm: Vec<(i32, f64)>,
     cube_edge_mm: f64,
@@ -302,6 +309,14 @@ fn synth(args: SynthArgs) -> Result<()> {
                         }
                         _ => index,
                     };
+                    let reviewed;
+                    let hand = match hand {
+                        Some(p) if args.resample_views => {
+                            reviewed = w.synth.sampler().reviewed(p, args.seed, args.frame_seed, i);
+                            Some((&reviewed.0, reviewed.1))
+                        }
+                        h => h.map(|p| (p, ArmPose::default())),
+                    };
                     w.sample(subject, id, args.frame_seed, draw, reference, hand)
                 },
             )
@@ -330,6 +345,7 @@ fn synth(args: SynthArgs) -> Result<()> {
         max_tilt_deg: args.max_tilt_deg,
         poses: args.poses.name(),
         from_fit: args.from_fit.as_ref().map(|p| p.display().to_string()),
+        resample_views: args.resample_views,
         subject_hand_length_mm: shapes
             .iter()
             .enumerate()
@@ -381,17 +397,13 @@ impl Worker {
         frame_seed: u64,
         index: u64,
         reference: f64,
-        given: Option<&HandParams>,
+        given: Option<(&HandParams, ArmPose)>,
     ) -> Result<ShardSample> {
         match given {
-            Some(p) => self.synth.render_into(
-                p,
-                &ArmPose::default(),
-                subject,
-                frame_seed,
-                index,
-                &mut self.frame,
-            )?,
+            Some((p, arm)) => {
+                self.synth
+                    .render_into(p, &arm, subject, frame_seed, index, &mut self.frame)?
+            }
             None => self
                 .synth
                 .synth_frame_into(subject, frame_seed, index, &mut self.frame)?,
