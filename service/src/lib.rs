@@ -346,7 +346,8 @@ impl Service {
             dir: config.model_dir.clone(),
             message: first_line(&e.to_string()).to_owned(),
         };
-        let load = |i: usize| -> Result<Estimator, ServiceError> {
+        // `max_batch`: the largest batch it will run.
+        let load = |i: usize, max_batch: usize| -> Result<Estimator, ServiceError> {
             let options = EstimatorOptions {
                 device,
                 // No warm-up at load: `warm_up` below runs every batch size the worker will
@@ -354,7 +355,7 @@ impl Service {
                 warmup_batch: 0,
             };
             let mut e = Estimator::load(&config.model_dir, options).map_err(model_error)?;
-            warm_up(&mut e, config.max_batch, false).map_err(model_error)?;
+            warm_up(&mut e, max_batch, false).map_err(model_error)?;
             if i == 0 {
                 info!(
                     "model {} ({}) from {}",
@@ -368,7 +369,7 @@ impl Service {
         // One module for every worker (its weights once in memory), or one each.
         let shared = config.share_model || config.workers == 1;
         let estimators = if shared {
-            let mut all = vec![load(0)?];
+            let mut all = vec![load(0, config.max_batch)?];
             for _ in 1..config.workers {
                 let mut e = all[0].sharing();
                 warm_up(&mut e, config.max_batch, false).map_err(model_error)?;
@@ -377,7 +378,7 @@ impl Service {
             all
         } else {
             (0..config.workers)
-                .map(load)
+                .map(|i| load(i, config.max_batch))
                 .collect::<Result<Vec<_>, _>>()?
         };
         // The cache warmer (docs/PERFORMANCE.md): only where one module serves every worker.
@@ -494,7 +495,9 @@ impl Service {
         let (search_tx, search_rx) = crossbeam_channel::bounded(worker::SEARCH_QUEUE);
         let (found_tx, found_rx) = crossbeam_channel::bounded(worker::SEARCH_QUEUE);
         // A model of its own: libtorch's executor takes a lock per call on a shared module.
-        let search_estimator = searching.then(|| load(config.workers)).transpose()?;
+        let search_estimator = searching
+            .then(|| load(config.workers, worker::SEARCH_BATCH))
+            .transpose()?;
         let new_worker = |id: usize,
                           estimator: Estimator,
                           jobs: crossbeam_channel::Receiver<receiver::Job>,

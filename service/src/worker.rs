@@ -132,6 +132,10 @@ struct Pending {
 /// dropped (the stream searches again an interval later). Each holds its frame's buffer.
 pub(crate) const SEARCH_QUEUE: usize = 4;
 
+/// The searcher's largest batch: a found hand's crop, run both ways while its side is
+/// estimated.
+pub(crate) const SEARCH_BATCH: usize = 2;
+
 /// Nice value of the searcher thread where `SCHED_IDLE` is refused ([`lowest_priority`]).
 const SEARCH_NICE: i32 = 19;
 
@@ -261,8 +265,7 @@ impl Worker {
     pub fn run_searches(mut self, searches: Receiver<Deferred>) {
         tch::set_num_threads(self.torch_threads as i32);
         lowest_priority();
-        // A found hand runs as one crop, both ways while its side is estimated.
-        if let Err(e) = crate::warm_up(&mut self.estimator, 2, false) {
+        if let Err(e) = crate::warm_up(&mut self.estimator, SEARCH_BATCH, false) {
             warn!("searcher: warm-up failed: {e}");
         }
         let mut b = self.buffers(1);

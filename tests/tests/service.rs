@@ -98,12 +98,7 @@ fn every_frame_is_answered_exactly_once_in_order() {
     );
     // Frames without a hint: the first found automatically, the following by tracking.
     let stderr = svc.stderr_text();
-    let tracked: u64 = stderr
-        .split("tracking ")
-        .nth(1)
-        .and_then(|s| s.split(',').next())
-        .and_then(|s| s.trim().parse().ok())
-        .unwrap_or_else(|| panic!("no localization counts in:\n{stderr}"));
+    let tracked = logged_count(&stderr, "tracking ");
     assert!(tracked > 0, "tracking seeded localization: {stderr}");
 }
 
