@@ -85,8 +85,10 @@ fn cascade(c: &mut Criterion) {
 /// The estimator's own per-frame steps around the networks: pooling the crop, splitting a
 /// source into the sampling planes, sampling a window.
 fn steps(c: &mut Criterion) {
-    use kinehand_estimator::window::{sample_window, SourcePlanes, WindowPose, WindowShape};
-    use kinehand_estimator::{pool_depth2, HALF_PX, INPUT_PX, QUARTER_PX};
+    use kinehand_depth::window::{
+        pool_depth2, sample_window, SourcePlanes, WindowPose, WindowShape, HALF_PX, INPUT_PX,
+        QUARTER_PX,
+    };
     let reader = open_dataset(DatasetFormat::Nyu, &shared_data_dir().join("nyu"))
         .expect("the shared NYU frame (set KINEHAND_DATA)");
     let frame = reader.frame(0).unwrap().frame;

@@ -17,6 +17,8 @@ pub mod depth;
 pub mod localize;
 /// The paper's pre-processing: R_CAM, the cube, the 176×176 crop, and its inverse.
 pub mod preprocess;
+/// The cascade's input planes: the crop pooled by 2 and 4, and the normalization windows.
+pub mod window;
 
 pub use camera::Intrinsics;
 pub use depth::DepthFrame;

@@ -16,10 +16,12 @@
 //! missing, corrupt or mismatched model fails at load with a clear [`EstimatorError`].
 
 mod manifest;
-pub mod window;
 
+use kinehand_depth::window::{
+    cut_into_patches, sample_window, SourcePlanes, WindowPose, WindowShape,
+};
+pub use kinehand_depth::window::{pool_depth2, HALF_PX, INPUT_LEN, INPUT_PX, QUARTER_PX};
 pub use manifest::{Entry, HandednessNet, Kind, Manifest, Net, Patches, Stage, Variant};
-use window::{cut_into_patches, sample_window, SourcePlanes, WindowPose, WindowShape};
 
 use kinehand_depth::preprocess::CubeFrame;
 use kinehand_hand::fkine::{HandModel, Joints};
@@ -32,88 +34,6 @@ use thiserror::Error;
 
 fn elapsed_ns(since: Instant) -> u64 {
     since.elapsed().as_nanos() as u64
-}
-
-/// Side of the input crops, pixels (DESIGN.md §3).
-pub const INPUT_PX: usize = 176;
-/// Values per input crop.
-pub const INPUT_LEN: usize = INPUT_PX * INPUT_PX;
-/// The crop pooled by 2: the ParamNet window's source.
-pub const HALF_PX: usize = INPUT_PX / 2;
-/// The crop pooled by 4: BoxNet's input and the Rot/ScaleNet windows' source.
-pub const QUARTER_PX: usize = INPUT_PX / 4;
-
-/// A value below this is a measured depth; background is +1 (the cascade's own threshold,
-/// training/kinehand_training/geometry.py `pool_depth`).
-pub(crate) const MEASURED_BELOW: f32 = (1.0f64 - 1e-3) as f32;
-
-/// Average-pools an `n`×`n` depth image by 2 over measured pixels only, exactly as the
-/// cascade's `pool_depth(x, 2)` (same sums in the same order, so the same bits): a 2×2 block
-/// with fewer than 2 measured pixels is background (+1), else the mean of its measured ones.
-/// Non-finite pixels count as not measured. `dst` holds (n/2)² values.
-pub fn pool_depth2(src: &[f32], n: usize, dst: &mut [f32]) {
-    #[cfg(target_arch = "x86_64")]
-    if std::arch::is_x86_feature_detected!("avx2") {
-        // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { pool_depth2_avx2(src, n, dst) };
-    }
-    pool_depth2_body(src, n, dst)
-}
-
-/// [`pool_depth2`] built for AVX2 (eight `f32` lanes per register; the same operations, so the same bits).
-#[cfg(target_arch = "x86_64")]
-#[target_feature(enable = "avx2")]
-fn pool_depth2_avx2(src: &[f32], n: usize, dst: &mut [f32]) {
-    pool_depth2_body(src, n, dst)
-}
-
-#[inline(always)]
-fn pool_depth2_body(src: &[f32], n: usize, dst: &mut [f32]) {
-    let m = n / 2;
-    debug_assert!(src.len() >= n * n && dst.len() >= m * m);
-    // Eight outputs at a time in plain arrays, so the compiler vectorizes the sums and the
-    // division; the remainder one by one, with the same operations.
-    const L: usize = 8;
-    #[inline(always)]
-    fn take(v: f32) -> (f32, f32) {
-        // Written as "measured" so that NaN is not.
-        if v < MEASURED_BELOW {
-            (v, 1.0)
-        } else {
-            (0.0, 0.0)
-        }
-    }
-    #[inline(always)]
-    fn pool(top: &[f32], bottom: &[f32], i: usize) -> f32 {
-        let (a, wa) = take(top[2 * i]);
-        let (b, wb) = take(top[2 * i + 1]);
-        let (c, wc) = take(bottom[2 * i]);
-        let (d, wd) = take(bottom[2 * i + 1]);
-        // (columns first, then rows: the graph's order of the strided sums)
-        let depth = (a + b) + (c + d);
-        let weight = (wa + wb) + (wc + wd);
-        if weight < 2.0 {
-            1.0
-        } else {
-            depth / weight
-        }
-    }
-    for (j, out_row) in dst[..m * m].chunks_exact_mut(m).enumerate() {
-        let top = &src[2 * j * n..2 * j * n + n];
-        let bottom = &src[(2 * j + 1) * n..(2 * j + 1) * n + n];
-        let full = m / L * L;
-        for (g, out) in out_row[..full].chunks_exact_mut(L).enumerate() {
-            let (t, b) = (
-                &top[2 * L * g..2 * L * (g + 1)],
-                &bottom[2 * L * g..2 * L * (g + 1)],
-            );
-            let v: [f32; L] = std::array::from_fn(|l| pool(t, b, l));
-            out.copy_from_slice(&v);
-        }
-        for (i, out) in out_row.iter_mut().enumerate().skip(full) {
-            *out = pool(top, bottom, i);
-        }
-    }
 }
 
 #[derive(Debug, Error)]

@@ -259,7 +259,7 @@ impl Manifest {
             ("patches.scale (aux_px window)", self.aux_px, p.scale),
             ("patches.param (crop_px window)", self.crop_px, p.param),
         ] {
-            if patch == 0 || px == 0 || px % patch != 0 || px > crate::window::MAX_PX {
+            if patch == 0 || px == 0 || px % patch != 0 || px > kinehand_depth::window::MAX_PX {
                 return mismatch(
                     what,
                     format!("{patch} for {px} pixels"),
@@ -278,7 +278,7 @@ impl Manifest {
         }
         if let Some(h) = &self.handedness {
             let px = h.window_px;
-            if px == 0 || px % 8 != 0 || px > crate::window::MAX_PX {
+            if px == 0 || px % 8 != 0 || px > kinehand_depth::window::MAX_PX {
                 return mismatch(
                     "handedness.window_px",
                     px.to_string(),

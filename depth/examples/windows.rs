@@ -1,10 +1,9 @@
 //! Samples the cascade's windows many times from a synthetic source (for profilers:
 //! `valgrind --tool=callgrind` counts instructions whatever else the machine is doing).
 //!
-//!     cargo run --release -p kinehand-estimator --example windows -- [ITERATIONS]
+//!     cargo run --release -p kinehand-depth --example windows -- [ITERATIONS]
 
-use kinehand_estimator::window::{sample_window, SourcePlanes, WindowPose, WindowShape};
-use kinehand_estimator::HALF_PX;
+use kinehand_depth::window::{sample_window, SourcePlanes, WindowPose, WindowShape, HALF_PX};
 
 fn main() {
     let n: usize = std::env::args()

@@ -1,5 +1,7 @@
-//! The cascade's normalization windows, sampled here instead of inside the TorchScript graph
-//! (the [`Entry::Stages`](crate::Entry::Stages) models).
+//! The cascade's input planes: the crop pooled by 2 and by 4 ([`pool_depth2`]) and the
+//! normalization windows sampled from them ([`sample_window`]), here instead of inside the
+//! TorchScript graph (the estimator's "stages" models), and the same sampling for any affine
+//! map ([`sample_affine`], the trainer's augmented windows, `training/kernels`).
 //!
 //! A window is the normalized frame `q = R_z(−α)(p − t)/s` seen through `px × px` pixels over
 //! `window_mm`: output pixel (i, j) (row, column) samples the source image at the cube point
@@ -15,7 +17,87 @@
 //! The output is cut into `patch × patch` patches on the way, in `pixel_unshuffle`'s layout:
 //! channel `(row % patch)·patch + (column % patch)`, then rows and columns of patches.
 
-use crate::MEASURED_BELOW;
+/// Side of the input crops, pixels (DESIGN.md §3).
+pub const INPUT_PX: usize = 176;
+/// Values per input crop.
+pub const INPUT_LEN: usize = INPUT_PX * INPUT_PX;
+/// The crop pooled by 2: the ParamNet window's source.
+pub const HALF_PX: usize = INPUT_PX / 2;
+/// The crop pooled by 4: BoxNet's input and the Rot/ScaleNet windows' source.
+pub const QUARTER_PX: usize = INPUT_PX / 4;
+
+/// A value below this is a measured depth; background is +1 (the cascade's own threshold,
+/// training/kinehand_training/geometry.py `pool_depth`).
+pub const MEASURED_BELOW: f32 = (1.0f64 - 1e-3) as f32;
+
+/// Average-pools an `n`×`n` depth image by 2 over measured pixels only, exactly as the
+/// cascade's `pool_depth(x, 2)` (same sums in the same order, so the same bits): a 2×2 block
+/// with fewer than 2 measured pixels is background (+1), else the mean of its measured ones.
+/// Non-finite pixels count as not measured. `dst` holds (n/2)² values.
+pub fn pool_depth2(src: &[f32], n: usize, dst: &mut [f32]) {
+    #[cfg(target_arch = "x86_64")]
+    if std::arch::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU has AVX2, checked just above.
+        return unsafe { pool_depth2_avx2(src, n, dst) };
+    }
+    pool_depth2_body(src, n, dst)
+}
+
+/// [`pool_depth2`] built for AVX2 (eight `f32` lanes per register; the same operations, so the same bits).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn pool_depth2_avx2(src: &[f32], n: usize, dst: &mut [f32]) {
+    pool_depth2_body(src, n, dst)
+}
+
+#[inline(always)]
+fn pool_depth2_body(src: &[f32], n: usize, dst: &mut [f32]) {
+    let m = n / 2;
+    debug_assert!(src.len() >= n * n && dst.len() >= m * m);
+    // Eight outputs at a time in plain arrays, so the compiler vectorizes the sums and the
+    // division; the remainder one by one, with the same operations.
+    const L: usize = 8;
+    #[inline(always)]
+    fn take(v: f32) -> (f32, f32) {
+        // Written as "measured" so that NaN is not.
+        if v < MEASURED_BELOW {
+            (v, 1.0)
+        } else {
+            (0.0, 0.0)
+        }
+    }
+    #[inline(always)]
+    fn pool(top: &[f32], bottom: &[f32], i: usize) -> f32 {
+        let (a, wa) = take(top[2 * i]);
+        let (b, wb) = take(top[2 * i + 1]);
+        let (c, wc) = take(bottom[2 * i]);
+        let (d, wd) = take(bottom[2 * i + 1]);
+        // (columns first, then rows: the graph's order of the strided sums)
+        let depth = (a + b) + (c + d);
+        let weight = (wa + wb) + (wc + wd);
+        if weight < 2.0 {
+            1.0
+        } else {
+            depth / weight
+        }
+    }
+    for (j, out_row) in dst[..m * m].chunks_exact_mut(m).enumerate() {
+        let top = &src[2 * j * n..2 * j * n + n];
+        let bottom = &src[(2 * j + 1) * n..(2 * j + 1) * n + n];
+        let full = m / L * L;
+        for (g, out) in out_row[..full].chunks_exact_mut(L).enumerate() {
+            let (t, b) = (
+                &top[2 * L * g..2 * L * (g + 1)],
+                &bottom[2 * L * g..2 * L * (g + 1)],
+            );
+            let v: [f32; L] = std::array::from_fn(|l| pool(t, b, l));
+            out.copy_from_slice(&v);
+        }
+        for (i, out) in out_row.iter_mut().enumerate().skip(full) {
+            *out = pool(top, bottom, i);
+        }
+    }
+}
 
 /// Where a window lies and how its depths are mapped: the cascade's estimates so far.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -103,37 +185,77 @@ fn floor(x: f32) -> (f32, i32) {
 /// per sample stay scalar).
 const LANES: usize = 8;
 
+/// An affine sampling: output pixel (i, j), at normalized coordinates (x_j, y_i) ∈ [−1, 1]²
+/// (pixel centres), samples the source at `(θ₀₀x + θ₀₁y + θ₀₂, θ₁₀x + θ₁₁y + θ₁₂)` in the
+/// source's normalized coordinates (`affine_grid`'s θ), and its depth v becomes
+/// `(v − offset)/gain` clipped to [−1, 1].
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Affine {
+    /// `affine_grid`'s θ, rows first.
+    pub theta: [f32; 6],
+    pub offset: f32,
+    pub gain: f32,
+}
+
+impl Affine {
+    /// The window of `pose`: θ = [R_z(α)·k | t_xy/h] with k = s·(window/2)/h
+    /// (`normalize_theta`), depths re-centred on t_z/h and divided by s.
+    pub fn of_pose(pose: &WindowPose, shape: &WindowShape) -> Affine {
+        let (c, sn) = (pose.alpha_rad.cos(), pose.alpha_rad.sin());
+        let k = pose.scale * (0.5 * shape.window_mm) / shape.half_mm;
+        Affine {
+            theta: [
+                c * k,
+                -sn * k,
+                pose.t_mm[0] / shape.half_mm,
+                sn * k,
+                c * k,
+                pose.t_mm[1] / shape.half_mm,
+            ],
+            offset: pose.t_mm[2] / shape.half_mm,
+            gain: pose.scale,
+        }
+    }
+}
+
 /// Samples the window of `pose` from `src` (the planes of an image in the cube image's
 /// conventions: values z/h in [−1, 1], +1 background) into `out` (`px²` values in patch
 /// layout).
 pub fn sample_window(src: &SourcePlanes, pose: &WindowPose, shape: &WindowShape, out: &mut [f32]) {
+    sample_affine(
+        src,
+        &Affine::of_pose(pose, shape),
+        shape.px,
+        shape.patch,
+        out,
+    )
+}
+
+/// Samples `src` through `map` into `out` (`px²` values, cut into `patch × patch` patches;
+/// `px` a multiple of `patch`, at most [`MAX_PX`]). A map with a non-finite number
+/// gives background.
+pub fn sample_affine(src: &SourcePlanes, map: &Affine, px: usize, patch: usize, out: &mut [f32]) {
     #[cfg(target_arch = "x86_64")]
     if std::arch::is_x86_feature_detected!("avx2") {
         // SAFETY: the CPU has AVX2, checked just above.
-        return unsafe { sample_window_avx2(src, pose, shape, out) };
+        return unsafe { sample_affine_avx2(src, map, px, patch, out) };
     }
-    sample_window_body(src, pose, shape, out)
+    sample_affine_body(src, map, px, patch, out)
 }
 
-/// [`sample_window`] built for AVX2 (eight `f32` lanes per register; the same operations, so the same bits).
+/// [`sample_affine`] built for AVX2 (eight `f32` lanes per register; the same operations, so the same bits).
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
-fn sample_window_avx2(src: &SourcePlanes, pose: &WindowPose, shape: &WindowShape, out: &mut [f32]) {
-    sample_window_body(src, pose, shape, out)
+fn sample_affine_avx2(src: &SourcePlanes, map: &Affine, px: usize, patch: usize, out: &mut [f32]) {
+    sample_affine_body(src, map, px, patch, out)
 }
 
 #[inline(always)]
-fn sample_window_body(src: &SourcePlanes, pose: &WindowPose, shape: &WindowShape, out: &mut [f32]) {
-    let px = shape.px;
+fn sample_affine_body(src: &SourcePlanes, map: &Affine, px: usize, patch: usize, out: &mut [f32]) {
     let n = src.n;
-    debug_assert!(out.len() >= px * px && px % shape.patch == 0 && px % LANES == 0);
-    // theta = [R_z(α)·k | t_xy/h] with k = s·(window/2)/h (normalize_theta).
-    let (c, sn) = (pose.alpha_rad.cos(), pose.alpha_rad.sin());
-    let k = pose.scale * (0.5 * shape.window_mm) / shape.half_mm;
-    let (t00, t01, t02) = (c * k, -sn * k, pose.t_mm[0] / shape.half_mm);
-    let (t10, t11, t12) = (sn * k, c * k, pose.t_mm[1] / shape.half_mm);
-    let offset = pose.t_mm[2] / shape.half_mm;
-    let gain = pose.scale;
+    debug_assert!(out.len() >= px * px && px % patch == 0 && px <= MAX_PX);
+    let [t00, t01, t02, t10, t11, t12] = map.theta;
+    let (offset, gain) = (map.offset, map.gain);
     if ![t00, t01, t02, t10, t11, t12, offset, gain]
         .iter()
         .all(|v| v.is_finite())
@@ -144,7 +266,7 @@ fn sample_window_body(src: &SourcePlanes, pose: &WindowPose, shape: &WindowShape
     }
     // grid_sample's unnormalize for align_corners=False: (g + 1)·(n/2) − 0.5.
     let half_n = n as f32 / 2.0;
-    let layout = PatchLayout::new(px, shape.patch);
+    let layout = PatchLayout::new(px, patch);
     // affine_grid's base coordinates: pixel centres in [−1, 1].
     let mut xs = [0f32; MAX_PX];
     for (i, x) in xs[..px].iter_mut().enumerate() {
@@ -198,7 +320,9 @@ fn sample_window_body(src: &SourcePlanes, pose: &WindowPose, shape: &WindowShape
                     zz.clamp(-1.0, 1.0)
                 };
             }
-            for (l, &v) in z.iter().enumerate() {
+            // (the last group of a side that is not a multiple of LANES: its lanes beyond the
+            // side sampled harmlessly, not written)
+            for (l, &v) in z.iter().enumerate().take(px - j0) {
                 out[row + layout.column(j0 + l)] = v;
             }
         }
