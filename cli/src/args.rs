@@ -6,7 +6,7 @@ use anyhow::{bail, ensure, Context, Result};
 use clap::{Args, ValueEnum};
 use kinehand_client::prelude::*;
 use kinehand_hand::joint_map::DatasetFormat;
-use kinehand_synth::Population;
+use kinehand_synth::{Population, PosePrior};
 use std::ops::Range;
 use std::path::PathBuf;
 
@@ -177,6 +177,22 @@ impl From<PopulationArg> for Population {
             PopulationArg::Adults => Population::Adults,
             PopulationArg::ChildrenToAdults => Population::ChildrenToAdults,
             PopulationArg::All => Population::All,
+        }
+    }
+}
+
+/// `--prior`: the synthetic hands' pose prior.
+#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PriorArg {
+    Gestures,
+    Wide,
+}
+
+impl From<PriorArg> for PosePrior {
+    fn from(p: PriorArg) -> Self {
+        match p {
+            PriorArg::Gestures => PosePrior::Gestures,
+            PriorArg::Wide => PosePrior::Wide,
         }
     }
 }

@@ -26,6 +26,7 @@
 
 use std::fs::File;
 use std::io::{BufReader, BufWriter};
+use std::ops::Range;
 use std::path::{Path, PathBuf};
 use thiserror::Error;
 
@@ -123,6 +124,8 @@ pub struct SampleBuilder {
     localizer: kinehand_depth::localize::Localizer,
     pre: kinehand_depth::preprocess::Preprocessor,
     crop: kinehand_depth::preprocess::Crop,
+    cube: kinehand_depth::preprocess::CubeConfig,
+    box_margin_px: f64,
 }
 
 impl SampleBuilder {
@@ -130,10 +133,13 @@ impl SampleBuilder {
     pub fn new(cube: kinehand_depth::preprocess::CubeConfig) -> Self {
         use kinehand_depth::localize::{LocalizeConfig, Localizer};
         use kinehand_depth::preprocess::{Crop, Preprocessor};
+        let config = LocalizeConfig::default();
         SampleBuilder {
-            localizer: Localizer::new(LocalizeConfig::default()),
+            box_margin_px: config.box_margin_px,
+            localizer: Localizer::new(config),
             pre: Preprocessor::new(cube),
             crop: Crop::new(cube),
+            cube,
         }
     }
 
@@ -150,6 +156,51 @@ impl SampleBuilder {
     ) -> std::result::Result<ShardSample, SampleError> {
         let com = self.localizer.centre_from_joints(frame, centre_points)?;
         self.pre.run(frame, &com, &mut self.crop)?;
+        Ok(self.sample(&com, joints, subject, params, reference_bone_sum))
+    }
+
+    /// [`SampleBuilder::build`] of a frame that is computed where it is read: before each
+    /// step reads the frame, `fill(frame, columns, rows)` must make the frame's pixels in that
+    /// half-open box final (a deferred synthetic frame: `kinehand_synth::Synthesizer::complete`).
+    /// The boxes hold every pixel [`SampleBuilder::build`] reads, so the sample is the same,
+    /// bit for bit, as `build` on the whole final frame: the box of the labelled points grown
+    /// by the localizer's margin (and a pixel for its rounding), then the image of the cube
+    /// around the centre found (a pixel more on every side). When a step fails before it reads
+    /// pixels (bad points, a bad centre) no box is asked for and the error is `build`'s.
+    #[allow(clippy::too_many_arguments)] // build's, and the fill
+    pub fn build_lazy<F>(
+        &mut self,
+        frame: &mut kinehand_depth::DepthFrame,
+        mut fill: F,
+        centre_points: &[nalgebra::Vector3<f64>],
+        joints: &kinehand_hand::fkine::Joints,
+        subject: i32,
+        params: Option<&kinehand_hand::params::HandParams>,
+        reference_bone_sum: f64,
+    ) -> std::result::Result<ShardSample, SampleError>
+    where
+        F: FnMut(&mut kinehand_depth::DepthFrame, Range<usize>, Range<usize>),
+    {
+        if let Some((cols, rows)) = points_window(frame, centre_points, self.box_margin_px) {
+            fill(frame, cols, rows);
+        }
+        let com = self.localizer.centre_from_joints(frame, centre_points)?;
+        if let Some((cols, rows)) = cube_window(frame, &com, self.cube) {
+            fill(frame, cols, rows);
+        }
+        self.pre.run(frame, &com, &mut self.crop)?;
+        Ok(self.sample(&com, joints, subject, params, reference_bone_sum))
+    }
+
+    /// The sample of the crop just made around `com`.
+    fn sample(
+        &self,
+        com: &nalgebra::Vector3<f64>,
+        joints: &kinehand_hand::fkine::Joints,
+        subject: i32,
+        params: Option<&kinehand_hand::params::HandParams>,
+        reference_bone_sum: f64,
+    ) -> ShardSample {
         let geo = &self.crop.geometry;
         let joints_cube = joints.map(|j| geo.camera_to_cube(&j));
         let gt = kinehand_hand::shape::ground_truth_transforms(
@@ -158,7 +209,7 @@ impl SampleBuilder {
             reference_bone_sum,
         );
         let r = geo.r_cam.matrix();
-        Ok(ShardSample {
+        ShardSample {
             image: self.crop.image.clone(),
             joints_cube: joints_cube.map(|j| [j.x as f32, j.y as f32, j.z as f32]),
             com: [com.x as f32, com.y as f32, com.z as f32],
@@ -168,8 +219,88 @@ impl SampleBuilder {
             alpha_z: gt.alpha_z_rad as f32,
             scale: gt.scale as f32,
             params: params.map(|p| p.0.map(|v| v as f32)),
-        })
+        }
     }
+}
+
+/// An inclusive pixel box (u0, u1, v0, v1) grown by a pixel on every side and clipped to
+/// the frame, half-open; the whole frame when a bound is NaN.
+fn grown_window(
+    frame: &kinehand_depth::DepthFrame,
+    (u0, u1, v0, v1): (f64, f64, f64, f64),
+) -> Option<(Range<usize>, Range<usize>)> {
+    let (w, h) = (frame.width(), frame.height());
+    if w == 0 || h == 0 {
+        return None;
+    }
+    if [u0, u1, v0, v1].iter().any(|x| x.is_nan()) {
+        return Some((0..w, 0..h));
+    }
+    let clip = |x: f64, n: usize| x.clamp(0.0, n as f64 - 1.0) as usize;
+    let cols = clip(u0.floor() - 1.0, w)..clip(u1.ceil() + 1.0, w) + 1;
+    let rows = clip(v0.floor() - 1.0, h)..clip(v1.ceil() + 1.0, h) + 1;
+    Some((cols, rows))
+}
+
+/// The pixels `Localizer::centre_from_joints(frame, points)` reads, and a pixel more: the
+/// points' projected box grown by `margin` (it rounds the box's bounds; none for points it
+/// refuses before reading).
+fn points_window(
+    frame: &kinehand_depth::DepthFrame,
+    points: &[nalgebra::Vector3<f64>],
+    margin: f64,
+) -> Option<(Range<usize>, Range<usize>)> {
+    if points.is_empty()
+        || points
+            .iter()
+            .any(|j| !j.iter().all(|v| v.is_finite()) || j.z <= 0.0)
+    {
+        return None;
+    }
+    let mut b = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for j in points {
+        let p = frame.intrinsics.xyz_to_uvd(j);
+        b = (b.0.min(p.x), b.1.max(p.x), b.2.min(p.y), b.3.max(p.y));
+    }
+    grown_window(
+        frame,
+        (b.0 - margin, b.1 + margin, b.2 - margin, b.3 + margin),
+    )
+}
+
+/// The pixels `Preprocessor::run(frame, com)` reads, and a pixel more: the box of the cube's
+/// projected corners (none for a centre it refuses before reading).
+fn cube_window(
+    frame: &kinehand_depth::DepthFrame,
+    com: &nalgebra::Vector3<f64>,
+    cube: kinehand_depth::preprocess::CubeConfig,
+) -> Option<(Range<usize>, Range<usize>)> {
+    let geo = kinehand_depth::preprocess::CubeFrame::new(*com, cube).ok()?;
+    let half = cube.half_mm();
+    let rt = geo.r_cam.inverse();
+    let mut b = (
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+        f64::INFINITY,
+        f64::NEG_INFINITY,
+    );
+    for corner in 0..8 {
+        let c = nalgebra::Vector3::new(
+            if corner & 1 == 0 { -half } else { half },
+            if corner & 2 == 0 { -half } else { half },
+            if corner & 4 == 0 { -half } else { half },
+        );
+        let mut p = rt * c + com;
+        p.z = p.z.max(1.0);
+        let q = frame.intrinsics.xyz_to_uvd(&p);
+        b = (b.0.min(q.x), b.1.max(q.x), b.2.min(q.y), b.3.max(q.y));
+    }
+    grown_window(frame, b)
 }
 
 /// What a finished writer wrote.
@@ -275,10 +406,10 @@ impl ShardWriter {
         let s = IMAGE_SIZE as u64;
         let i = self.shards;
         let d = &self.dir;
-        write_npy(
+        write_npy_f32_rows(
             &shard_path(d, i, "images"),
             &[n, s, s],
-            b.iter().flat_map(|x| x.image.iter().copied()),
+            b.iter().map(|x| x.image.as_slice()),
         )?;
         write_npy(
             &shard_path(d, i, "joints_cube"),
@@ -390,6 +521,53 @@ fn write_npy<T: npyz::AutoSerialize>(
     };
     w.extend(data).map_err(io(&partial))?;
     w.finish().map_err(io(&partial))?;
+    std::fs::rename(&partial, path).map_err(io(path))
+}
+
+/// [`write_npy`] of `f32` rows (the images, most of a shard's bytes): the same header (npyz
+/// writes it), then each row's little-endian bytes at once instead of a write per value.
+fn write_npy_f32_rows<'a>(
+    path: &Path,
+    shape: &[u64],
+    rows: impl IntoIterator<Item = &'a [f32]>,
+) -> Result<()> {
+    use std::io::Write;
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = PathBuf::from(partial);
+    let io = |p: &Path| {
+        let p = p.to_path_buf();
+        move |source| ShardError::Io { path: p, source }
+    };
+    let file = File::create(&partial).map_err(io(&partial))?;
+    let mut w = {
+        use npyz::WriterBuilder;
+        npyz::WriteOptions::<f32>::new()
+            .default_dtype()
+            .shape(shape)
+            .writer(BufWriter::new(file))
+            .write_header_only()
+            .map_err(io(&partial))?
+    };
+    let expected: u64 = shape.iter().product();
+    let (mut written, mut bytes) = (0u64, Vec::new());
+    for row in rows {
+        bytes.clear();
+        bytes.extend(row.iter().flat_map(|v| v.to_le_bytes()));
+        w.write_all(&bytes).map_err(io(&partial))?;
+        written += row.len() as u64;
+    }
+    if written != expected {
+        return Err(ShardError::Io {
+            path: partial,
+            source: std::io::Error::new(
+                std::io::ErrorKind::InvalidData,
+                format!("shape has {expected} item(s), but {written} item(s) were written!"),
+            ),
+        });
+    }
+    w.flush().map_err(io(&partial))?;
+    drop(w);
     std::fs::rename(&partial, path).map_err(io(path))
 }
 

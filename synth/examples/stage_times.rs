@@ -1,8 +1,12 @@
 //! Times the stages of frame synthesis (sampling, rendering, noise) separately, single
-//! threaded. `cargo run --release -p kinehand-synth --example stage_times [render|noise|all]`
+//! threaded. `cargo run --release -p kinehand-synth --example stage_times
+//! [render|noise|background|all]`; `background` times a frame with a wall and a body whole
+//! (sampling, rendering, composite, noise) and deferred (the same drawn, then a 300 × 300
+//! rectangle completed, about a training crop's share of the image, and then the rest).
 use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_synth::{
-    FrameSampler, NoiseOptions, RenderOptions, Renderer, SamplerConfig, SensorNoise, SynthRng,
+    FrameSampler, NoiseOptions, PixelRect, RenderOptions, Renderer, SamplerConfig, SensorNoise,
+    SynthConfig, SynthFrame, SynthRng, Synthesizer,
 };
 use std::time::Instant;
 
@@ -21,6 +25,49 @@ fn main() {
         .map(|h| sampler.model().fkine(&h.params))
         .collect();
     println!("sample + fkine: {:.1} us/frame", ts * 1e6);
+    if what == "background" || what == "all" {
+        let mut s = Synthesizer::new(SynthConfig::new(1, k).with_background()).unwrap();
+        let mut f = SynthFrame::empty(k);
+        let frames = 500u64;
+        let time = |s: &mut Synthesizer,
+                    f: &mut SynthFrame,
+                    step: &dyn Fn(&mut Synthesizer, &mut SynthFrame, u64)| {
+            let t = Instant::now();
+            for i in 0..frames {
+                step(s, f, i);
+            }
+            t.elapsed().as_secs_f64() / frames as f64 * 1e6
+        };
+        let whole = time(&mut s, &mut f, &|s, f, i| {
+            s.synth_frame_into((i % 10) as u32, 2, i, f).unwrap()
+        });
+        let begin = time(&mut s, &mut f, &|s, f, i| {
+            s.synth_frame_deferred((i % 10) as u32, 2, i, f).unwrap()
+        });
+        let (cu, cv) = (k.width as usize / 2, k.height as usize / 2);
+        let crop = PixelRect {
+            u0: cu - 150,
+            u1: cu + 150,
+            v0: cv - 150,
+            v1: cv + 150,
+        };
+        let part = time(&mut s, &mut f, &|s, f, i| {
+            s.synth_frame_deferred((i % 10) as u32, 2, i, f).unwrap();
+            s.complete(&mut f.frame, crop);
+        });
+        let all = time(&mut s, &mut f, &|s, f, i| {
+            s.synth_frame_deferred((i % 10) as u32, 2, i, f).unwrap();
+            s.complete(&mut f.frame, crop);
+            s.complete(
+                &mut f.frame,
+                PixelRect::full(k.width as usize, k.height as usize),
+            );
+        });
+        println!(
+            "with wall and body: whole frame {whole:.0} us; deferred {begin:.0} us, with a \
+             300x300 rectangle completed {part:.0} us, then all of it {all:.0} us"
+        );
+    }
     let mut r = Renderer::new(k, RenderOptions::default()).unwrap();
     if what == "render" || what == "all" {
         for _ in 0..if what == "render" { 5 } else { 1 } {

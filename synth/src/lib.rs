@@ -9,9 +9,10 @@
 //! ## The pipeline
 //!
 //! 1. [`sampler`]: [`subject_shape`] gives subject k's [`HandShape`]; a [`FrameSampler`]
-//!    draws a gesture (open, fist, point, pinch, OK, peace, thumbs-up, relaxed) with coupled
-//!    finger angles inside the joint limits, a view (palm or back toward the camera, or
-//!    egocentric) and a placement that keeps the hand inside the image: a [`HandParams`] Λ.
+//!    draws a gesture (open, fist, point, pinch, OK, peace, thumbs-up, relaxed; with
+//!    [`PosePrior::Wide`] also everyday gestures and grasp types of the GRASP taxonomy) with
+//!    coupled finger angles inside the joint limits, a view (palm or back toward the camera,
+//!    or egocentric) and a placement that keeps the hand inside the image: a [`HandParams`] Λ.
 //! 2. FKINE (`kinehand_hand`) maps Λ to the 21 joints, camera mm.
 //! 3. [`render`]: a [`Renderer`] ray-casts the hand's capsules, palm slab and forearm into a
 //!    z-buffer of any [`Intrinsics`].
@@ -71,12 +72,19 @@
 //!
 //! ## Speed and tools
 //!
-//! One 640×480 frame (sampling, rendering, noise; no background) takes about 0.4 ms on one
-//! core of the project's 2-core machine (≈ 2400 frames/s; with wall and body about 2.3 ms).
-//! `cargo test --release -p kinehand-synth --test synth speed_report -- --nocapture` prints
-//! the numbers; the `stage_times` example times sampling, rendering and noise apart, and
-//! `contact_sheet` writes a PNG of frames with their joints for a look at the data.
+//! One 640×480 frame (sampling, rendering, noise; no background) takes about 0.22 ms on one
+//! core of the project's 2-core machine (≈ 4500 frames/s; with wall and body about 0.85 ms,
+//! 2026-12-24, a training job on the other core). The wall, the body and their noise cover
+//! every pixel; a consumer that reads only a part of each frame (a training sample's crop)
+//! asks for a deferred frame instead ([`Synthesizer::synth_frame_deferred`] and
+//! [`Synthesizer::complete`]: the same pixels where computed, about 0.2 ms plus the part's
+//! share of the rest). `cargo test --release -p kinehand-synth --test synth speed_report --
+//! --nocapture` prints the numbers; the `stage_times` example times sampling, rendering,
+//! noise and the deferred frames apart, and `contact_sheet` writes a PNG of frames with
+//! their joints for a look at the data (`--gallery=grasps`: every grasp of the wide prior).
 
+/// Frames computed only where they are read (a training sample's crop).
+mod deferred;
 /// Typed errors.
 pub mod error;
 /// Sensor noise model and background (wall, body).
@@ -99,8 +107,8 @@ pub use render::{
 };
 pub use rng::{mix_seed, SynthRng};
 pub use sampler::{
-    subject_shape, subject_shape_of, subject_shape_spread, FrameSampler, Gesture, Population,
-    SampledHand, SamplerConfig, ViewKind,
+    subject_shape, subject_shape_of, subject_shape_spread, FrameSampler, Gesture, GestureFamily,
+    GraspClass, Population, PosePrior, SampledHand, SamplerConfig, ViewKind,
 };
 pub use two_hands::{
     mirror_joints, HandInScene, Handedness, MultiHandFrame, RenderedHand, TwoHandLayout,
@@ -199,6 +207,8 @@ pub struct Synthesizer {
     sampler: FrameSampler,
     renderer: Renderer,
     noise: SensorNoise,
+    /// The last frame of [`Synthesizer::synth_frame_deferred`], while it is pending.
+    deferred: deferred::DeferredFrame,
 }
 
 impl Synthesizer {
@@ -211,6 +221,7 @@ impl Synthesizer {
             sampler,
             renderer,
             noise,
+            deferred: deferred::DeferredFrame::default(),
         })
     }
 
@@ -222,7 +233,8 @@ impl Synthesizer {
         &self.sampler
     }
 
-    /// The renderer; after a frame its image is the clean depth (with background).
+    /// The renderer; after a frame its image is the clean depth (with background; after a
+    /// deferred frame the hand alone).
     pub fn renderer(&self) -> &Renderer {
         &self.renderer
     }
@@ -291,6 +303,79 @@ impl Synthesizer {
         Ok(())
     }
 
+    /// [`Synthesizer::synth_frame_into`] as a deferred frame: with a background (the frame's
+    /// cost is then mostly the wall, the body and their noise), `out.frame` is all 0 until
+    /// [`Synthesizer::complete`] computes a rectangle of it, and every pixel computed is the
+    /// one `synth_frame_into` gives, bit for bit; without a background the whole frame is
+    /// computed at once (`complete` does nothing). The joints, Λ and the rest of `out` are set
+    /// as `synth_frame_into` sets them. For a consumer that reads a part of each frame (the
+    /// training crops: `kinehand_data::shards::SampleBuilder::build_lazy`).
+    pub fn synth_frame_deferred(
+        &mut self,
+        subject: u32,
+        frame_seed: u64,
+        index: u64,
+        out: &mut SynthFrame,
+    ) -> Result<()> {
+        let seed = self.config.seed;
+        let hand = self.sampler.sample(seed, subject, frame_seed, index);
+        self.render_deferred(&hand.params, &hand.arm, subject, frame_seed, index, out)?;
+        out.gesture = hand.gesture;
+        out.view = hand.view;
+        Ok(())
+    }
+
+    /// [`Synthesizer::render_into`] as a deferred frame (see
+    /// [`Synthesizer::synth_frame_deferred`]).
+    pub fn render_deferred(
+        &mut self,
+        params: &HandParams,
+        arm: &ArmPose,
+        subject: u32,
+        frame_seed: u64,
+        index: u64,
+        out: &mut SynthFrame,
+    ) -> Result<()> {
+        let parts = [self.config.seed, u64::from(subject), frame_seed, index];
+        let mut rng =
+            SynthRng::from_parts(&[stream::NOISE, parts[0], parts[1], parts[2], parts[3]]);
+        self.deferred.clear();
+        let joints = self.sampler.model().fkine(params);
+        let shape = params.shape();
+        self.renderer.render_with_arm(&joints, &shape, arm)?;
+        let scene = self.config.noise.background.as_ref().map(|bg| {
+            let mut rng =
+                SynthRng::from_parts(&[stream::BACKGROUND, parts[0], parts[1], parts[2], parts[3]]);
+            Background::sample(bg, &joints, self.renderer.forearm_end(), &mut rng)
+        });
+        match scene {
+            Some(scene) if !scene.is_empty() => self.deferred.begin(
+                &self.config.noise,
+                self.renderer.image(),
+                &scene,
+                &mut rng,
+                &mut out.frame,
+            ),
+            // Nothing behind the hand: the noise visits the hand's pixels only, all at once.
+            _ => self
+                .noise
+                .apply(self.renderer.image(), &mut rng, &mut out.frame),
+        }
+        out.joints = joints;
+        out.params = *params;
+        out.subject = subject;
+        out.frame_seed = frame_seed;
+        out.index = index;
+        Ok(())
+    }
+
+    /// Computes the pixels of `rect` (clipped to the image) of the last deferred frame into
+    /// `frame` (that frame's `out.frame`), those not computed yet; nothing when the last frame
+    /// was not deferred or was computed whole.
+    pub fn complete(&mut self, frame: &mut DepthFrame, rect: PixelRect) {
+        self.deferred.complete(self.renderer.image(), rect, frame);
+    }
+
     /// The renderer's part of every frame: the hand Λ (camera frame) with the forearm at
     /// `arm`; then the scene `scene` returns for the hand's joints and forearm end (none:
     /// the hand alone) composited behind it; then the sensor noise drawn from `rng`.
@@ -305,6 +390,7 @@ impl Synthesizer {
         rng: &mut SynthRng,
         out: &mut SynthFrame,
     ) -> Result<()> {
+        self.deferred.clear();
         let joints = self.sampler.model().fkine(params);
         let shape = params.shape();
         self.renderer.render_with_arm(&joints, &shape, arm)?;

@@ -19,7 +19,10 @@
 //!
 //! Edge tests read the clean image, so a dropped pixel never makes its neighbour an edge.
 //! Only the clean image's ROI is visited: without a background the cost is that of the hand's
-//! pixels.
+//! pixels. On x86-64 CPUs with AVX2 (detected at run time) the pixel pass and the background's
+//! composite run compiled for AVX2: the same operations (no fused multiply-add), the same
+//! frame. A frame of which only a part is read can be computed there only (the deferred
+//! frames of [`crate::Synthesizer::synth_frame_deferred`]).
 //!
 //! A [`Background`] is geometry, not noise, but belongs to the sensor's view of the scene: a
 //! [`Wall`] (a plane, possibly tilted, some distance behind the hand) and a [`Body`] (an
@@ -28,14 +31,15 @@
 //! noise is applied (so the noise and the edge dropout see them).
 
 use crate::error::{Result, SynthError};
-use crate::render::{prepare_frame, quantize_mm, sphere_bounds, DepthImage};
+use crate::render::{prepare_frame, quantize_kept_mm, sphere_bounds, DepthImage};
 use crate::rng::SynthRng;
-use kinehand_depth::DepthFrame;
+use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_hand::fkine::Joints;
 use kinehand_hand::joints::Joint;
 use nalgebra::{Matrix3, Rotation3, Vector3};
 use rand::{Rng, RngCore};
 use rand_distr::{Distribution, Poisson};
+use std::ops::Range;
 use std::sync::OnceLock;
 
 /// Options of the noise model.
@@ -146,6 +150,30 @@ impl SensorNoise {
     /// depth unit 1 mm). Deterministic for a given RNG state; takes one `u64` from `rng`
     /// to seed the per-pixel stream, then a few draws for the holes.
     pub fn apply<R: Rng + ?Sized>(&self, clean: &DepthImage, rng: &mut R, out: &mut DepthFrame) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            unsafe { self.apply_avx2(clean, rng, out) };
+            return;
+        }
+        self.apply_pixels(clean, rng, out);
+    }
+
+    /// [`Self::apply_pixels`] compiled for AVX2: the same operations on wider registers (no
+    /// fused multiply-add), so the same frame.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn apply_avx2<R: Rng + ?Sized>(
+        &self,
+        clean: &DepthImage,
+        rng: &mut R,
+        out: &mut DepthFrame,
+    ) {
+        self.apply_pixels(clean, rng, out);
+    }
+
+    #[inline(always)]
+    fn apply_pixels<R: Rng + ?Sized>(&self, clean: &DepthImage, rng: &mut R, out: &mut DepthFrame) {
         let o = &self.options;
         prepare_frame(clean.intrinsics(), out);
         let roi = clean.roi();
@@ -155,21 +183,10 @@ impl SensorNoise {
         }
         let (w, h) = (clean.width(), clean.height());
         let src = clean.depth_mm();
-        let table = normal_table();
-        let thr = o.edge_threshold_mm as f32;
-        // Dropout when 16 random bits fall below the threshold (probability in 1/65536).
-        let drop_below = (o.edge_dropout_prob * 65536.0).round() as u32;
-        let quadratic = o.sigma_exponent == 2.0;
-        let k2 = (o.sigma_at_500_mm / (500.0 * 500.0)) as f32;
-        let (zlo, zhi) = (o.min_range_mm as f32, o.max_range_mm as f32);
-        let params = PixelNoise {
-            thr,
-            drop_below,
-            k2,
-            zlo,
-            zhi,
-            general_sigma: if quadratic { None } else { Some(*o) },
-        };
+        let table: &[f32; 1 << NORMAL_TABLE_BITS] = normal_table()
+            .try_into()
+            .expect("the table has 2^bits entries");
+        let params = PixelNoise::new(o);
         let mut rnd = [0u32; CHUNK];
         let mut nrm = [0f32; CHUNK];
         let (mut lbuf, mut rbuf) = ([0f32; CHUNK], [0f32; CHUNK]);
@@ -234,13 +251,13 @@ impl SensorNoise {
 }
 
 /// Bits of the index into the table of normal quantiles.
-const NORMAL_TABLE_BITS: u32 = 12;
+pub(crate) const NORMAL_TABLE_BITS: u32 = 12;
 
 /// Standard normal quantiles Φ⁻¹((i + ½)/2¹²), i = 0..2¹², rescaled to unit variance: a
 /// uniform index into it is a standard normal draw discretized to 4096 levels (spacing
 /// 6e-4 σ at the centre, tails to ±3.5 σ), far finer than the 1 mm depth unit, and one
 /// load from a 16 KB table per pixel.
-fn normal_table() -> &'static [f32] {
+pub(crate) fn normal_table() -> &'static [f32] {
     static TABLE: OnceLock<Vec<f32>> = OnceLock::new();
     TABLE.get_or_init(|| {
         let n = 1usize << NORMAL_TABLE_BITS;
@@ -303,12 +320,12 @@ pub fn inverse_normal_cdf(p: f64) -> f64 {
 }
 
 /// Pixels per chunk of the noise pass (random bits and normals are drawn per chunk).
-const CHUNK: usize = 64;
+pub(crate) const CHUNK: usize = 64;
 
 /// The columns `u..u + n` of `row` shifted by `du` (±1); at the image's edges the pixel
 /// itself stands in for the missing neighbour (so a border pixel has no edge toward the
 /// outside), built in `buf`.
-fn neighbours<'a>(
+pub(crate) fn neighbours<'a>(
     row: &'a [f32],
     u: usize,
     n: usize,
@@ -333,7 +350,8 @@ fn neighbours<'a>(
 }
 
 /// The per-pixel constants of [`SensorNoise::apply`].
-struct PixelNoise {
+#[derive(Debug, Clone)]
+pub(crate) struct PixelNoise {
     thr: f32,
     drop_below: u32,
     k2: f32,
@@ -344,11 +362,35 @@ struct PixelNoise {
 }
 
 impl PixelNoise {
+    pub(crate) fn new(o: &NoiseOptions) -> Self {
+        let thr = o.edge_threshold_mm as f32;
+        // Dropout when 16 random bits fall below the threshold (probability in 1/65536).
+        let drop_below = (o.edge_dropout_prob * 65536.0).round() as u32;
+        let quadratic = o.sigma_exponent == 2.0;
+        let k2 = (o.sigma_at_500_mm / (500.0 * 500.0)) as f32;
+        let (zlo, zhi) = (o.min_range_mm as f32, o.max_range_mm as f32);
+        PixelNoise {
+            thr,
+            drop_below,
+            k2,
+            zlo,
+            zhi,
+            general_sigma: if quadratic { None } else { Some(*o) },
+        }
+    }
+
     /// One chunk: `c` the clean depths, `nb` the left, right, upper and lower neighbours,
     /// `rnd` 32 random bits per pixel (the low 16 decide an edge dropout), `nrm` the normal
     /// draws. Branch-free; σ(z) is quadratic unless the options say otherwise.
-    #[inline]
-    fn run(&self, dst: &mut [u16], c: &[f32], nb: [&[f32]; 4], rnd: &[u32], nrm: &[f32]) {
+    #[inline(always)]
+    pub(crate) fn run(
+        &self,
+        dst: &mut [u16],
+        c: &[f32],
+        nb: [&[f32]; 4],
+        rnd: &[u32],
+        nrm: &[f32],
+    ) {
         match &self.general_sigma {
             None => self.run_with(dst, c, nb, rnd, nrm, |z| self.k2 * z * z),
             Some(o) => self.run_with(dst, c, nb, rnd, nrm, |z| o.sigma_mm(f64::from(z)) as f32),
@@ -384,7 +426,9 @@ impl PixelNoise {
             let dropped = edge & ((rnd[i] & 0xffff) < self.drop_below);
             let zn = z + sigma_of(z) * nrm[i];
             let keep = (z > 0.0) & !dropped & (zn >= self.zlo) & (zn <= self.zhi);
-            dst[i] = if keep { quantize_mm(zn) } else { 0 };
+            // A kept depth lies in zlo..=zhi with zlo ≥ 0: quantize_mm(zn) there.
+            let q = quantize_kept_mm(zn);
+            dst[i] = if keep { q } else { 0 };
         }
     }
 }
@@ -640,13 +684,31 @@ impl Background {
         if self.is_empty() {
             return;
         }
-        let k = *image.intrinsics();
+        let raster = BackgroundRaster::new(self, image.intrinsics());
+        image.composite_rows(|v, y, xs, buf| raster.fill(v, y, xs, 0..xs.len(), buf));
+    }
+}
+
+/// A background's per-image constants: the wall, and the body's unit frame with the screen
+/// box of its bounding sphere (the body is drawn only there). [`Background::composite`] and
+/// the deferred frames ([`crate::deferred`]) draw every pixel with [`BackgroundRaster::fill`].
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct BackgroundRaster {
+    wall: Option<Wall>,
+    body: Option<BodyRaster>,
+}
+
+/// A body's M, M·(−centre), and the columns and the rows of its screen box.
+type BodyRaster = (Matrix3<f64>, Vector3<f64>, (usize, usize), (usize, usize));
+
+impl BackgroundRaster {
+    pub(crate) fn new(bg: &Background, k: &Intrinsics) -> Self {
         let (w, h) = (k.width as usize, k.height as usize);
         // The body only over the screen box of its bounding sphere.
-        let body = self.body.map(|b| {
+        let body = bg.body.map(|b| {
             let r = b.radii_mm.iter().copied().fold(0.0, f64::max);
             let (u0, u1, v0, v1) = if b.center.z > r + 1.0 {
-                sphere_bounds(&k, &b.center, r)
+                sphere_bounds(k, &b.center, r)
             } else {
                 (0.0, w as f64, 0.0, h as f64)
             };
@@ -656,33 +718,40 @@ impl Background {
             let (m, o) = b.unit_frame();
             (m, o, cols, rows)
         });
-        let wall = self.wall;
-        image.composite_rows(|v, y, xs, buf| {
-            if let Some(wl) = &wall {
-                let e0 = wl.normal.x as f32;
-                let e1 = (wl.normal.y * y + wl.normal.z) as f32;
-                let off = wl.offset_mm as f32;
-                for (b, &x) in buf.iter_mut().zip(xs) {
-                    let e = e0 * x + e1;
-                    let t = off / e;
-                    *b = if (e > 1e-12) & (t > 0.0) {
-                        t
-                    } else {
-                        f32::INFINITY
-                    };
-                }
+        BackgroundRaster {
+            wall: bg.wall,
+            body,
+        }
+    }
+
+    /// The scene's depth at columns `cols` of row `v` (ray `(xs[u], y, 1)`) into `buf[cols]`
+    /// (pre-filled with ∞; ∞ where nothing is hit).
+    #[inline(always)]
+    pub(crate) fn fill(&self, v: usize, y: f64, xs: &[f32], cols: Range<usize>, buf: &mut [f32]) {
+        if let Some(wl) = &self.wall {
+            let e0 = wl.normal.x as f32;
+            let e1 = (wl.normal.y * y + wl.normal.z) as f32;
+            let off = wl.offset_mm as f32;
+            for (b, &x) in buf[cols.clone()].iter_mut().zip(&xs[cols.clone()]) {
+                let e = e0 * x + e1;
+                let t = off / e;
+                *b = if (e > 1e-12) & (t > 0.0) {
+                    t
+                } else {
+                    f32::INFINITY
+                };
             }
-            if let Some((m, o, cols, rows)) = &body {
-                if v >= rows.0 && v < rows.1 {
-                    for u in cols.0..cols.1 {
-                        let z = ellipsoid_depth(m, o, f64::from(xs[u]), y) as f32;
-                        if z < buf[u] {
-                            buf[u] = z;
-                        }
+        }
+        if let Some((m, o, bc, br)) = &self.body {
+            if v >= br.0 && v < br.1 {
+                for u in bc.0.max(cols.start)..bc.1.min(cols.end) {
+                    let z = ellipsoid_depth(m, o, f64::from(xs[u]), y) as f32;
+                    if z < buf[u] {
+                        buf[u] = z;
                     }
                 }
             }
-        });
+        }
     }
 }
 

@@ -473,7 +473,26 @@ impl DepthImage {
     /// Row-wise [`DepthImage::composite_with`]: `fill(v, y, xs, buf)` writes the scene's
     /// depth for every pixel of row `v` (ray `(xs[u], y, 1)`) into `buf` (pre-filled with ∞;
     /// not finite or ≤ 0: no hit). Allocation-free.
-    pub fn composite_rows<F: FnMut(usize, f64, &[f32], &mut [f32])>(&mut self, mut fill: F) {
+    pub fn composite_rows<F: FnMut(usize, f64, &[f32], &mut [f32])>(&mut self, fill: F) {
+        #[cfg(target_arch = "x86_64")]
+        if std::arch::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has AVX2, checked just above.
+            unsafe { self.composite_rows_avx2(fill) };
+            return;
+        }
+        self.composite_rows_with(fill);
+    }
+
+    /// [`Self::composite_rows_with`] compiled for AVX2: the same operations on wider
+    /// registers (no fused multiply-add), so the same depths.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn composite_rows_avx2<F: FnMut(usize, f64, &[f32], &mut [f32])>(&mut self, fill: F) {
+        self.composite_rows_with(fill);
+    }
+
+    #[inline(always)]
+    fn composite_rows_with<F: FnMut(usize, f64, &[f32], &mut [f32])>(&mut self, mut fill: F) {
         let w = self.width();
         let mut buf = std::mem::take(&mut self.scratch);
         buf.resize(w, f32::INFINITY);
@@ -482,14 +501,18 @@ impl DepthImage {
             fill(v, self.ray_y[v], &self.ray_x32, &mut buf);
             let row = &mut self.depth_mm[v * w..(v + 1) * w];
             for (d, &z) in row.iter_mut().zip(&buf) {
-                let hit = z.is_finite() & (z > 0.0);
-                let cur = if *d == 0.0 { f32::INFINITY } else { *d };
-                *d = if hit & (z < cur) { z } else { *d };
+                *d = nearer(*d, z);
             }
         }
         self.scratch = buf;
         self.spans.fill([0, w as u32]);
         self.roi = PixelRect::full(w, self.height());
+    }
+
+    /// The ray directions' x per column in single precision (what [`Self::composite_rows`]
+    /// passes as `xs`).
+    pub(crate) fn ray_x32(&self) -> &[f32] {
+        &self.ray_x32
     }
 
     /// Write the depths into a `u16` frame with a depth unit of 1 mm (rounded, saturating at
@@ -515,6 +538,19 @@ impl DepthImage {
     }
 }
 
+/// A drawn depth `d` (0: nothing) composited with a scene's depth `z` (not finite or ≤ 0: no
+/// hit): the nearer of the two.
+#[inline]
+pub(crate) fn nearer(d: f32, z: f32) -> f32 {
+    let hit = z.is_finite() & (z > 0.0);
+    let cur = if d == 0.0 { f32::INFINITY } else { d };
+    if hit & (z < cur) {
+        z
+    } else {
+        d
+    }
+}
+
 /// Round a depth in mm to the `u16` unit of 1 mm; 0 stays 0, values ≥ 65534.5 saturate.
 #[inline]
 pub fn quantize_mm(z: f32) -> u16 {
@@ -523,6 +559,21 @@ pub fn quantize_mm(z: f32) -> u16 {
     } else {
         0
     }
+}
+
+/// [`quantize_mm`] of a depth known to be ≥ 0 (what the noise keeps lies in its range, which
+/// starts at ≥ 0), written so that it vectorizes: the same value for every such depth, +∞
+/// included (the minimum brings it into 0.5..=65535, where truncating through `i32` is
+/// truncating `as u16`; ±0 gives 0.5, which truncates to 0 as `quantize_mm` gives 0).
+// Not `clamp`: a NaN must become 0 here, which `max` does and `clamp` does not.
+#[allow(clippy::manual_clamp)]
+#[inline(always)]
+pub(crate) fn quantize_kept_mm(z: f32) -> u16 {
+    // Clamped into 0..=65535 (NaN goes to 0), so the unchecked conversion is defined; for a
+    // depth ≥ 0 the lower bound changes nothing.
+    let x = (z + 0.5).max(0.0).min(65535.0);
+    // SAFETY: x is finite and within 0..=65535, so it truncates to a value of i32.
+    (unsafe { x.to_int_unchecked::<i32>() }) as u16
 }
 
 /// Make `out` an all-zero frame of `k`'s size with depth unit 1 mm (no allocation when the

@@ -69,6 +69,16 @@ impl SynthRng {
     pub fn from_parts(parts: &[u64]) -> Self {
         Self::seed_from_u64(mix_seed(parts))
     }
+
+    /// The generator's state (to continue its stream later from here).
+    pub(crate) fn state(&self) -> [u64; 4] {
+        self.s
+    }
+
+    /// A generator at a state [`Self::state`] returned.
+    pub(crate) fn from_state(s: [u64; 4]) -> Self {
+        SynthRng { s }
+    }
 }
 
 impl RngCore for SynthRng {
@@ -96,9 +106,132 @@ impl RngCore for SynthRng {
     }
 }
 
+/// xoshiro256's state update (what [`SynthRng::next_u64`] does to the state): linear over
+/// GF(2), like every xorshift-family generator.
+#[inline]
+fn step(mut s: [u64; 4]) -> [u64; 4] {
+    let t = s[1] << 17;
+    s[2] ^= s[0];
+    s[3] ^= s[1];
+    s[1] ^= s[2];
+    s[0] ^= s[3];
+    s[2] ^= t;
+    s[3] = s[3].rotate_left(45);
+    s
+}
+
+/// A 256 × 256 matrix over GF(2): the images of the 256 unit states.
+type Gf2Matrix = Vec<[u64; 4]>;
+
+/// The matrix applied to a state: the XOR of the columns of its set bits.
+fn apply_columns(m: &[[u64; 4]], s: &[u64; 4]) -> [u64; 4] {
+    let mut out = [0u64; 4];
+    for (j, col) in m.iter().enumerate() {
+        if (s[j / 64] >> (j % 64)) & 1 == 1 {
+            for (o, c) in out.iter_mut().zip(col) {
+                *o ^= c;
+            }
+        }
+    }
+    out
+}
+
+/// A jump of a fixed number of steps through the generator's stream: the state `steps`
+/// numbers later, in 64 table look-ups (one per 4 bits of the state) instead of `steps`
+/// steps. The tables (32 KB) are made once per length ([`jump`]).
+#[derive(Debug)]
+pub(crate) struct Jump {
+    /// `table[n][x]`: the image of nibble n of the state holding x.
+    table: Vec<[[u64; 4]; 16]>,
+}
+
+impl Jump {
+    fn new(steps: u64) -> Self {
+        let unit = |j: usize| {
+            let mut s = [0u64; 4];
+            s[j / 64] = 1 << (j % 64);
+            s
+        };
+        let one_step: Gf2Matrix = (0..256).map(|j| step(unit(j))).collect();
+        // M^steps by squaring: the product A·B has the columns A(B e_j).
+        let mul = |a: &[[u64; 4]], b: &[[u64; 4]]| -> Gf2Matrix {
+            b.iter().map(|col| apply_columns(a, col)).collect()
+        };
+        let mut power: Gf2Matrix = (0..256).map(unit).collect();
+        let mut base = one_step;
+        let mut n = steps;
+        while n > 0 {
+            if n & 1 == 1 {
+                power = mul(&base, &power);
+            }
+            base = mul(&base, &base);
+            n >>= 1;
+        }
+        let table = (0..64)
+            .map(|nibble| {
+                let mut t = [[0u64; 4]; 16];
+                for x in 1..16usize {
+                    let low = x.trailing_zeros() as usize;
+                    let rest = t[x & (x - 1)];
+                    let col = power[4 * nibble + low];
+                    t[x] = std::array::from_fn(|i| rest[i] ^ col[i]);
+                }
+                t
+            })
+            .collect();
+        Jump { table }
+    }
+
+    /// The state `steps` steps after `s`.
+    #[inline]
+    pub(crate) fn apply(&self, s: &[u64; 4]) -> [u64; 4] {
+        let mut out = [0u64; 4];
+        for (n, t) in self.table.iter().enumerate() {
+            let x = ((s[n / 16] >> (4 * (n % 16))) & 0xf) as usize;
+            for (o, c) in out.iter_mut().zip(&t[x]) {
+                *o ^= c;
+            }
+        }
+        out
+    }
+}
+
+/// The jump of `steps` steps, made on first use and kept.
+pub(crate) fn jump(steps: u64) -> std::sync::Arc<Jump> {
+    use std::sync::{Arc, Mutex, OnceLock};
+    type Cache = Mutex<Vec<(u64, Arc<Jump>)>>;
+    static JUMPS: OnceLock<Cache> = OnceLock::new();
+    let mut jumps = JUMPS
+        .get_or_init(|| Mutex::new(Vec::new()))
+        .lock()
+        .unwrap_or_else(|e| e.into_inner());
+    if let Some((_, j)) = jumps.iter().find(|(n, _)| *n == steps) {
+        return j.clone();
+    }
+    let j = Arc::new(Jump::new(steps));
+    jumps.push((steps, j.clone()));
+    j
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_jump_lands_where_the_steps_do() {
+        for steps in [0u64, 1, 2, 31, 32, 160, 320, 1000, 153_600] {
+            let j = jump(steps);
+            for seed in 0..5u64 {
+                let mut a = SynthRng::seed_from_u64(seed);
+                a.next_u64();
+                let jumped = SynthRng::from_state(j.apply(&a.state()));
+                for _ in 0..steps {
+                    a.next_u64();
+                }
+                assert_eq!(jumped, a, "{steps} steps from seed {seed}");
+            }
+        }
+    }
 
     #[test]
     fn the_stream_of_a_seed_is_fixed() {

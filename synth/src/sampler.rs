@@ -16,12 +16,14 @@
 //!
 //! # Poses
 //!
-//! A [`Gesture`] is drawn by weight, then its angles:
+//! A [`Gesture`] (a kind of pose: a gesture or a grasp) is drawn by the weights of the
+//! [`PosePrior`] times [`SamplerConfig::gesture_weights`], then its angles:
 //!
 //! - Each finger I, M, R, P gets a *curl* c (0 straight, 1 a full fist: MCP 85°, PIP 100°).
 //!   The gesture sets the mean curls; the deviations are an AR(1) chain across the fingers
 //!   (ρ = 0.7), so neighbouring fingers flex together. A split term shared by the fingers
-//!   moves flexion between MCP and PIP (hook vs. flat grips).
+//!   moves flexion between MCP and PIP (hook vs. flat grips), about a mean the kind sets
+//!   (0 for the gestures; a fixed hook bends at PIP, a parallel extension at the MCPs).
 //! - DIP = ⅔·PIP + N(0, 3°) (the tendon coupling of the distal joints).
 //! - Abduction: a spread s spreads the fingers (index +15°, middle +2°, ring −10°,
 //!   pinky −20° at s = 1), reduced by 70 % when a finger is curled; flexed fingers converge
@@ -29,9 +31,43 @@
 //! - The thumb follows the gesture: straight and open, laid over the middle phalanges of
 //!   the curled fingers (fist, point, peace), touching the index tip pad to pad (pinch, OK,
 //!   solved per frame for the subject's shape by a few Gauss–Newton steps), raised
-//!   (thumbs-up), or random within a relaxed box.
+//!   (thumbs-up), or random within a relaxed box; the wide prior's kinds add thumbs held
+//!   out, folded across the palm, pad to pad with two or three fingertips, on the side of
+//!   the index, opposite the fingertips across an object, or round the far side of a
+//!   wrapped cylinder, those with a target solved per frame like the pinch.
 //! - Small Gaussian noise on every angle, then every angle is clamped to
 //!   [`JointLimits::default`](kinehand_hand::limits::JointLimits).
+//!
+//! # Priors
+//!
+//! [`PosePrior::Gestures`] (the default, every data set made before the wide prior) draws the
+//! eight gestures open, fist, point, pinch, OK, peace, thumbs-up (1 each) and relaxed (2).
+//!
+//! [`PosePrior::Wide`] draws, for training data (the evaluation sets keep the default):
+//!
+//! - 30 %: the eight gestures in the same proportions (counting one, two and five are point,
+//!   peace and open);
+//! - 20 %: six everyday gestures they lack, equally often: counting three (index, middle,
+//!   ring; and thumb, index, middle), counting four (the thumb across the palm), "call me",
+//!   "rock", an L of thumb and index;
+//! - 50 %: nineteen of the 33 grasp types of the GRASP taxonomy, T. Feix, J. Romero,
+//!   H.-B. Schmiedmayer, A. M. Dollar, D. Kragic, "The GRASP Taxonomy of Human Grasp Types",
+//!   IEEE Transactions on Human-Machine Systems 46(1), 66–77, 2016, equally often, named and
+//!   numbered as there ([`Gesture::feix_grasp`] gives the number, the class and whether the
+//!   thumb is abducted): power — large diameter (1), small diameter (2), medium wrap (3),
+//!   adducted thumb (4), light tool (5), power disk (10), power sphere (11), fixed hook (15),
+//!   index finger extension (17), extension type (18); intermediate — lateral (16), writing
+//!   tripod (20); precision — palmar pinch (9), precision disk (12), precision sphere (13),
+//!   tripod (14), parallel extension (22), tip pinch (24), quadpod (27).
+//!
+//! A grasp is a posture of this model, not a simulation of contact with an object: mean
+//! curls, spread and MCP/PIP split chosen from the taxonomy's pictures and descriptions, and a
+//! thumb target (an object's size varies ±15 % per frame). Every kind goes through the same
+//! couplings, noise and clamping as the gestures: DIP with PIP, the AR(1) chain across the
+//! fingers, every angle inside the limits. [`SamplerConfig::with_prior`] also sets the front
+//! views' tilt bound to the prior's ([`PosePrior::max_tilt_deg`]: 35°, or 80° for the wide
+//! prior, whose palm normals are then a median 58° from the camera axis, 27 % beyond 70°:
+//! side-on hands, and fingers pointing at the camera).
 //!
 //! # Views
 //!
@@ -48,7 +84,7 @@
 //! [`FrameSampler::sample`]`(seed, subject, frame_seed, index)`: the shape from
 //! `(seed, subject)`, the gesture, angles, view and wrist from `(seed, frame_seed, index)`.
 //! The same `(frame_seed, index)` with another subject gives the same draws on another hand
-//! (only the placement and a pinch's thumb adapt to the size), which pairs frames across
+//! (only the placement and the thumb's contacts adapt to the size), which pairs frames across
 //! subjects.
 
 use crate::error::{Result, SynthError};
@@ -157,29 +193,115 @@ fn shape_with_scale(
     s
 }
 
-/// The gestures the pose sampler draws from.
+/// The hand poses the pose sampler draws from: the gestures of [`PosePrior::Gestures`] (the
+/// first eight, round 1's data), everyday gestures they lack and grasp types of the GRASP
+/// taxonomy (Feix et al. 2016, with the grasp's number there), which only
+/// [`PosePrior::Wide`] draws.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
 pub enum Gesture {
-    /// Flat open hand, fingers spread.
+    /// Flat open hand, fingers spread (counting five).
     Open,
     /// Closed fist, the thumb over the middle phalanges.
     Fist,
-    /// Index extended, the others curled.
+    /// Index extended, the others curled (counting one).
     Point,
     /// Thumb tip on the index tip, the other fingers relaxed.
     Pinch,
     /// Thumb and index forming a ring, the other fingers extended and spread.
     Ok,
-    /// Index and middle extended in a V, ring and pinky curled.
+    /// Index and middle extended in a V, ring and pinky curled (counting two).
     Peace,
     /// Fist with the thumb raised.
     ThumbsUp,
     /// Random relaxed flexion of all digits.
     Relaxed,
+    /// Counting three: index, middle and ring extended, the thumb holding the pinky down.
+    CountThree,
+    /// Counting three with the thumb: thumb, index and middle out, ring and pinky curled.
+    CountThreeThumb,
+    /// Counting four: the four fingers extended, the thumb folded across the palm.
+    CountFour,
+    /// "Call me": thumb and pinky out, the other three curled.
+    CallMe,
+    /// "Rock": index and pinky extended, the thumb over the curled middle and ring.
+    Rock,
+    /// An L: thumb and index out, the other three curled.
+    ThumbIndexL,
+    /// Feix grasp 1: large diameter (power, thumb abducted): the fingers half round a thick
+    /// cylinder, the thumb opposite them.
+    LargeDiameter,
+    /// Feix grasp 2: small diameter (power, abducted): the fingers closed round a thin rod, the
+    /// thumb over them.
+    SmallDiameter,
+    /// Feix grasp 3: medium wrap (power, abducted): round a medium cylinder, the thumb over the
+    /// index.
+    MediumWrap,
+    /// Feix grasp 4: adducted thumb (power, adducted): a wrap with the thumb pressed against the
+    /// side of the index.
+    AdductedThumb,
+    /// Feix grasp 5: light tool (power, adducted): a handle held by the fingers, more flexed toward
+    /// the pinky, the thumb along the index.
+    LightTool,
+    /// Feix grasp 9: palmar pinch (precision, abducted): the thumb and index pads together, the
+    /// other fingers extended.
+    PalmarPinch,
+    /// Feix grasp 10: power disk (power, abducted): the palm on a disk (a lid), the fingers spread
+    /// round its rim, the thumb opposite.
+    PowerDisk,
+    /// Feix grasp 11: power sphere (power, abducted): the hand round a ball, fingers spread.
+    PowerSphere,
+    /// Feix grasp 12: precision disk (precision, abducted): five fingertips on a disk's rim.
+    PrecisionDisk,
+    /// Feix grasp 13: precision sphere (precision, abducted): five fingertips on a ball.
+    PrecisionSphere,
+    /// Feix grasp 14: tripod (precision, abducted): the thumb on the index and middle tips.
+    Tripod,
+    /// Feix grasp 15: fixed hook (power, adducted): the fingers hooked at PIP and DIP (a bag's
+    /// handle), the MCPs straight, the thumb idle.
+    FixedHook,
+    /// Feix grasp 16: lateral, the key pinch (intermediate, adducted): the thumb pad on the side of
+    /// the curled index.
+    Lateral,
+    /// Feix grasp 17: index finger extension (power, adducted): a handle in the curled fingers, the
+    /// index extended along it (a knife).
+    IndexFingerExtension,
+    /// Feix grasp 18: extension type (power, abducted): fingers nearly straight, a thick flat
+    /// object between their pads and the thumb's.
+    ExtensionType,
+    /// Feix grasp 20: writing tripod (intermediate, abducted): a pen between thumb, index and the
+    /// side of the middle finger, ring and pinky flexed.
+    WritingTripod,
+    /// Feix grasp 22: parallel extension (precision, adducted): the fingers straight and flexed at
+    /// the MCPs, a thin plate between their pads and the thumb's.
+    ParallelExtension,
+    /// Feix grasp 24: tip pinch (precision, abducted): thumb and index tips, the index flexed, the
+    /// others curled.
+    TipPinch,
+    /// Feix grasp 27: quadpod (precision, abducted): the thumb on the index, middle and ring tips.
+    Quadpod,
+}
+
+/// Which group of the wide prior a [`Gesture`] belongs to.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum GestureFamily {
+    /// The eight gestures of [`PosePrior::Gestures`].
+    Gestures,
+    /// Everyday gestures (counting, call me, rock, L).
+    Everyday,
+    /// Grasp types of the GRASP taxonomy (Feix et al. 2016).
+    Grasps,
+}
+
+/// A grasp's class in the GRASP taxonomy (Feix et al. 2016).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum GraspClass {
+    Power,
+    Intermediate,
+    Precision,
 }
 
 impl Gesture {
-    pub const COUNT: usize = 8;
+    pub const COUNT: usize = 33;
     pub const ALL: [Gesture; Gesture::COUNT] = [
         Gesture::Open,
         Gesture::Fist,
@@ -189,6 +311,31 @@ impl Gesture {
         Gesture::Peace,
         Gesture::ThumbsUp,
         Gesture::Relaxed,
+        Gesture::CountThree,
+        Gesture::CountThreeThumb,
+        Gesture::CountFour,
+        Gesture::CallMe,
+        Gesture::Rock,
+        Gesture::ThumbIndexL,
+        Gesture::LargeDiameter,
+        Gesture::SmallDiameter,
+        Gesture::MediumWrap,
+        Gesture::AdductedThumb,
+        Gesture::LightTool,
+        Gesture::PalmarPinch,
+        Gesture::PowerDisk,
+        Gesture::PowerSphere,
+        Gesture::PrecisionDisk,
+        Gesture::PrecisionSphere,
+        Gesture::Tripod,
+        Gesture::FixedHook,
+        Gesture::Lateral,
+        Gesture::IndexFingerExtension,
+        Gesture::ExtensionType,
+        Gesture::WritingTripod,
+        Gesture::ParallelExtension,
+        Gesture::TipPinch,
+        Gesture::Quadpod,
     ];
 
     pub fn index(self) -> usize {
@@ -205,7 +352,138 @@ impl Gesture {
             "peace",
             "thumbs-up",
             "relaxed",
+            "count-three",
+            "count-three-thumb",
+            "count-four",
+            "call-me",
+            "rock",
+            "thumb-index-l",
+            "large-diameter",
+            "small-diameter",
+            "medium-wrap",
+            "adducted-thumb",
+            "light-tool",
+            "palmar-pinch",
+            "power-disk",
+            "power-sphere",
+            "precision-disk",
+            "precision-sphere",
+            "tripod",
+            "fixed-hook",
+            "lateral",
+            "index-finger-extension",
+            "extension-type",
+            "writing-tripod",
+            "parallel-extension",
+            "tip-pinch",
+            "quadpod",
         ][self as usize]
+    }
+
+    pub fn family(self) -> GestureFamily {
+        match self.index() {
+            0..=7 => GestureFamily::Gestures,
+            8..=13 => GestureFamily::Everyday,
+            _ => GestureFamily::Grasps,
+        }
+    }
+
+    /// A grasp's number in the GRASP taxonomy (Feix et al. 2016, 1–33), its class and
+    /// whether its thumb is abducted; `None` for the gestures.
+    pub fn feix_grasp(self) -> Option<(u8, GraspClass, bool)> {
+        use GraspClass::*;
+        Some(match self {
+            Gesture::LargeDiameter => (1, Power, true),
+            Gesture::SmallDiameter => (2, Power, true),
+            Gesture::MediumWrap => (3, Power, true),
+            Gesture::AdductedThumb => (4, Power, false),
+            Gesture::LightTool => (5, Power, false),
+            Gesture::PalmarPinch => (9, Precision, true),
+            Gesture::PowerDisk => (10, Power, true),
+            Gesture::PowerSphere => (11, Power, true),
+            Gesture::PrecisionDisk => (12, Precision, true),
+            Gesture::PrecisionSphere => (13, Precision, true),
+            Gesture::Tripod => (14, Precision, true),
+            Gesture::FixedHook => (15, Power, false),
+            Gesture::Lateral => (16, Intermediate, false),
+            Gesture::IndexFingerExtension => (17, Power, false),
+            Gesture::ExtensionType => (18, Power, true),
+            Gesture::WritingTripod => (20, Intermediate, true),
+            Gesture::ParallelExtension => (22, Precision, false),
+            Gesture::TipPinch => (24, Precision, true),
+            Gesture::Quadpod => (27, Precision, true),
+            _ => return None,
+        })
+    }
+}
+
+/// Which hand poses and views a [`FrameSampler`] draws.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Hash)]
+pub enum PosePrior {
+    /// The eight gestures (open, fist, point, pinch, OK, peace, thumbs-up, relaxed ×2):
+    /// round 1's sampler, the default; every data set made before the wide prior.
+    #[default]
+    Gestures,
+    /// The gestures (30 % of the draws), the everyday gestures (20 %) and the grasp types of
+    /// the GRASP taxonomy (50 %), each group's kinds equally often (the gestures in their
+    /// own proportions); [`SamplerConfig::with_prior`] also widens the front views' tilt to
+    /// [`WIDE_MAX_TILT_DEG`].
+    Wide,
+}
+
+/// The front views' largest tilt that goes with [`PosePrior::Wide`], degrees: side-on hands.
+pub const WIDE_MAX_TILT_DEG: f64 = 80.0;
+/// Shares of the wide prior's draws: the gestures, the everyday gestures, the grasps.
+pub const WIDE_FAMILY_SHARES: [f64; 3] = [0.3, 0.2, 0.5];
+/// The relative weights of the eight gestures (relaxed twice as often).
+const GESTURE_WEIGHTS: [f64; 8] = [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 2.0];
+
+impl PosePrior {
+    /// A short kebab-case name (`gestures`, `wide`).
+    pub fn name(self) -> &'static str {
+        match self {
+            PosePrior::Gestures => "gestures",
+            PosePrior::Wide => "wide",
+        }
+    }
+
+    /// The relative weight of every kind, in [`Gesture::ALL`] order (0: never drawn).
+    pub fn weights(self) -> [f64; Gesture::COUNT] {
+        let mut w = [0.0; Gesture::COUNT];
+        match self {
+            PosePrior::Gestures => w[..8].copy_from_slice(&GESTURE_WEIGHTS),
+            PosePrior::Wide => {
+                let total: f64 = GESTURE_WEIGHTS.iter().sum();
+                let count =
+                    |f: GestureFamily| Gesture::ALL.iter().filter(|g| g.family() == f).count();
+                let (everyday, grasps) =
+                    (count(GestureFamily::Everyday), count(GestureFamily::Grasps));
+                for g in Gesture::ALL {
+                    w[g.index()] = match g.family() {
+                        GestureFamily::Gestures => {
+                            WIDE_FAMILY_SHARES[0] * GESTURE_WEIGHTS[g.index()] / total
+                        }
+                        GestureFamily::Everyday => WIDE_FAMILY_SHARES[1] / everyday as f64,
+                        GestureFamily::Grasps => WIDE_FAMILY_SHARES[2] / grasps as f64,
+                    };
+                }
+            }
+        }
+        w
+    }
+
+    /// The front views' largest tilt that goes with the prior, degrees: 35 or
+    /// [`WIDE_MAX_TILT_DEG`].
+    pub fn max_tilt_deg(self) -> f64 {
+        match self {
+            PosePrior::Gestures => 35.0,
+            PosePrior::Wide => WIDE_MAX_TILT_DEG,
+        }
+    }
+
+    /// [`PosePrior::max_tilt_deg`] in radians.
+    pub fn max_tilt_rad(self) -> f64 {
+        self.max_tilt_deg().to_radians()
     }
 }
 
@@ -239,7 +517,12 @@ pub struct SamplerConfig {
     pub intrinsics: Intrinsics,
     /// Range of the MMCP depth, mm (uniform).
     pub distance_mm: (f64, f64),
-    /// Relative weights of the gestures, in [`Gesture::ALL`] order.
+    /// Which poses are drawn: the kinds' weights ([`PosePrior::weights`]). The front
+    /// views' tilt bound that goes with it is [`PosePrior::max_tilt_rad`], which
+    /// [`SamplerConfig::with_prior`] sets with it; `max_tilt_rad` decides.
+    pub prior: PosePrior,
+    /// A factor on the prior's weight of each kind, in [`Gesture::ALL`] order (1: as the
+    /// prior has it, 0: never; all 1 by default).
     pub gesture_weights: [f64; Gesture::COUNT],
     /// Relative weights of the views, in [`ViewKind::ALL`] order.
     pub view_weights: [f64; 3],
@@ -268,7 +551,8 @@ impl SamplerConfig {
         SamplerConfig {
             intrinsics,
             distance_mm: (250.0, 900.0),
-            gesture_weights: [1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, 2.0],
+            prior: PosePrior::Gestures,
+            gesture_weights: [1.0; Gesture::COUNT],
             view_weights: [0.4, 0.4, 0.2],
             max_tilt_rad: 35f64.to_radians(),
             egocentric_pitch_rad: (20f64.to_radians(), 70f64.to_radians()),
@@ -281,6 +565,20 @@ impl SamplerConfig {
         }
     }
 
+    /// The same with another pose prior and the front views' tilt bound that goes with it.
+    pub fn with_prior(mut self, prior: PosePrior) -> Self {
+        self.prior = prior;
+        self.max_tilt_rad = prior.max_tilt_rad();
+        self
+    }
+
+    /// The weight of every kind, in [`Gesture::ALL`] order: the prior's times
+    /// `gesture_weights`.
+    pub fn kind_weights(&self) -> [f64; Gesture::COUNT] {
+        let prior = self.prior.weights();
+        std::array::from_fn(|i| prior[i] * self.gesture_weights[i])
+    }
+
     pub fn validate(&self) -> Result<()> {
         validate_intrinsics(&self.intrinsics)?;
         let bad = |name, reason| Err(SynthError::InvalidOption { name, reason });
@@ -290,8 +588,16 @@ impl SamplerConfig {
         }
         let weights_ok =
             |w: &[f64]| w.iter().all(|v| v.is_finite() && *v >= 0.0) && w.iter().sum::<f64>() > 0.0;
-        if !weights_ok(&self.gesture_weights) {
-            return bad("gesture_weights", "must be >= 0 with a positive sum");
+        if !self
+            .gesture_weights
+            .iter()
+            .all(|v| v.is_finite() && *v >= 0.0)
+            || !weights_ok(&self.kind_weights())
+        {
+            return bad(
+                "gesture_weights",
+                "must be >= 0 and leave a kind of the prior with a positive weight",
+            );
         }
         if !weights_ok(&self.view_weights) {
             return bad("view_weights", "must be >= 0 with a positive sum");
@@ -341,6 +647,33 @@ enum ThumbSpec {
     Up,
     /// Uniform in the relaxed box.
     Random,
+    /// Pad to pad with the fingertips' centroid (tripod, quadpod).
+    Pads(&'static [Finger]),
+    /// Tip `gap_mm` (typical hand; scaled by the hand's size, ±15 % per frame) from the
+    /// fingertips' centroid toward the thumb: an object of that size between them.
+    Opposed(&'static [Finger], f64),
+    /// Pad on the thumb-side face of a finger's phalanx (0 proximal, 1 middle, 2 distal).
+    Side(Finger, usize),
+    /// Tip at a finger's tip moved toward the fingers, the thumb and out of the palm by the
+    /// given mm (typical hand; scaled by the hand's size): round the far side of an object
+    /// the finger wraps.
+    Beside(Finger, [f64; 3]),
+    /// Folded across the palm, the tip at the base of the ring and pinky.
+    Palm,
+}
+
+impl ThumbSpec {
+    /// The kinds solved against the frame's fingers each frame (the wide prior's contacts).
+    fn refit_each_frame(self) -> bool {
+        matches!(
+            self,
+            ThumbSpec::Pads(_)
+                | ThumbSpec::Opposed(..)
+                | ThumbSpec::Side(..)
+                | ThumbSpec::Beside(..)
+                | ThumbSpec::Palm
+        )
+    }
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -349,7 +682,12 @@ struct GestureSpec {
     curl_sd: f64,
     spread: (f64, f64),
     abduction_extra_deg: [f64; 4],
+    /// Mean of the split of flexion between MCP (> 0) and PIP (< 0).
+    split_mean: f64,
     thumb: ThumbSpec,
+    /// The thumb angles (degrees) its solve starts from and is pulled toward; `None`: the
+    /// thumb kind's own.
+    thumb_prior_deg: Option<[f64; 5]>,
 }
 
 const RELAXED_THUMB_BOX_DEG: [(f64, f64); 5] = [
@@ -366,8 +704,11 @@ fn gesture_spec(g: Gesture) -> GestureSpec {
         curl_sd: 0.06,
         spread: (0.0, 0.2),
         abduction_extra_deg: [0.0; 4],
+        split_mean: 0.0,
         thumb: ThumbSpec::Fixed([-5.0, 5.0, 0.0, 5.0, 10.0]),
+        thumb_prior_deg: None,
     };
+    use Finger::{Index, Middle, Pinky, Ring};
     match g {
         Gesture::Open => GestureSpec {
             curl: [0.02; 4],
@@ -418,8 +759,197 @@ fn gesture_spec(g: Gesture) -> GestureSpec {
             thumb: ThumbSpec::Random,
             ..base
         },
+        // Everyday gestures.
+        Gesture::CountThree => GestureSpec {
+            curl: [0.0, 0.0, 0.0, 1.0],
+            spread: (0.4, 1.0),
+            thumb: ThumbSpec::Over(Pinky),
+            ..base
+        },
+        Gesture::CountThreeThumb => GestureSpec {
+            curl: [0.0, 0.0, 1.0, 1.0],
+            spread: (0.4, 1.0),
+            thumb: ThumbSpec::Fixed(THUMB_OUT_DEG),
+            ..base
+        },
+        Gesture::CountFour => GestureSpec {
+            curl: [0.0; 4],
+            spread: (0.3, 1.0),
+            thumb: ThumbSpec::Palm,
+            ..base
+        },
+        Gesture::CallMe => GestureSpec {
+            curl: [1.0, 1.0, 1.0, 0.0],
+            spread: (0.5, 1.0),
+            thumb: ThumbSpec::Fixed(THUMB_OUT_DEG),
+            ..base
+        },
+        Gesture::Rock => GestureSpec {
+            curl: [0.0, 1.0, 1.0, 0.0],
+            spread: (0.3, 1.0),
+            thumb: ThumbSpec::Over(Middle),
+            ..base
+        },
+        Gesture::ThumbIndexL => GestureSpec {
+            curl: [0.0, 1.0, 1.0, 1.0],
+            spread: (0.0, 0.4),
+            thumb: ThumbSpec::Fixed(THUMB_OUT_DEG),
+            ..base
+        },
+        // Grasps (Feix et al. 2016).
+        Gesture::LargeDiameter => GestureSpec {
+            curl: [0.42, 0.45, 0.47, 0.5],
+            curl_sd: 0.07,
+            spread: (0.0, 0.3),
+            thumb: ThumbSpec::Beside(Index, [-5.0, 26.0, 10.0]),
+            thumb_prior_deg: Some(THUMB_OPPOSED_DEG),
+            ..base
+        },
+        Gesture::SmallDiameter => GestureSpec {
+            curl: [0.85, 0.88, 0.9, 0.92],
+            spread: (0.0, 0.15),
+            thumb: ThumbSpec::Over(Middle),
+            ..base
+        },
+        Gesture::MediumWrap => GestureSpec {
+            curl: [0.62, 0.66, 0.7, 0.74],
+            curl_sd: 0.07,
+            spread: (0.0, 0.2),
+            thumb: ThumbSpec::Over(Index),
+            ..base
+        },
+        Gesture::AdductedThumb => GestureSpec {
+            curl: [0.65, 0.68, 0.72, 0.76],
+            spread: (0.0, 0.15),
+            thumb: ThumbSpec::Side(Index, 1),
+            thumb_prior_deg: Some(THUMB_ADDUCTED_DEG),
+            ..base
+        },
+        Gesture::LightTool => GestureSpec {
+            curl: [0.55, 0.68, 0.78, 0.86],
+            spread: (0.0, 0.15),
+            thumb: ThumbSpec::Side(Index, 2),
+            thumb_prior_deg: Some(THUMB_ADDUCTED_DEG),
+            ..base
+        },
+        Gesture::PalmarPinch => GestureSpec {
+            curl: [0.38, 0.2, 0.22, 0.25],
+            curl_sd: 0.07,
+            spread: (0.1, 0.6),
+            split_mean: 0.2,
+            thumb: ThumbSpec::Contact(Index),
+            ..base
+        },
+        Gesture::PowerDisk => GestureSpec {
+            curl: [0.32, 0.3, 0.32, 0.35],
+            spread: (0.8, 1.0),
+            abduction_extra_deg: [5.0, 0.0, -3.0, -6.0],
+            split_mean: -0.4,
+            thumb: ThumbSpec::Opposed(&[Index, Middle], 70.0),
+            thumb_prior_deg: Some(THUMB_OPPOSED_DEG),
+            ..base
+        },
+        Gesture::PowerSphere => GestureSpec {
+            curl: [0.5, 0.52, 0.55, 0.58],
+            curl_sd: 0.07,
+            spread: (0.5, 0.9),
+            thumb: ThumbSpec::Opposed(&[Index, Middle], 50.0),
+            thumb_prior_deg: Some(THUMB_OPPOSED_DEG),
+            ..base
+        },
+        Gesture::PrecisionDisk => GestureSpec {
+            curl: [0.3, 0.28, 0.3, 0.33],
+            spread: (0.8, 1.0),
+            abduction_extra_deg: [5.0, 0.0, -3.0, -6.0],
+            split_mean: 0.3,
+            thumb: ThumbSpec::Opposed(&[Index, Middle, Ring], 75.0),
+            thumb_prior_deg: Some(THUMB_OPPOSED_DEG),
+            ..base
+        },
+        Gesture::PrecisionSphere => GestureSpec {
+            curl: [0.42, 0.4, 0.42, 0.45],
+            spread: (0.5, 0.9),
+            thumb: ThumbSpec::Opposed(&[Index, Middle, Ring], 55.0),
+            thumb_prior_deg: Some(THUMB_OPPOSED_DEG),
+            ..base
+        },
+        Gesture::Tripod => GestureSpec {
+            curl: [0.45, 0.45, 0.55, 0.6],
+            curl_sd: 0.07,
+            spread: (0.0, 0.3),
+            thumb: ThumbSpec::Pads(&[Index, Middle]),
+            ..base
+        },
+        Gesture::FixedHook => GestureSpec {
+            curl: [0.48, 0.48, 0.48, 0.48],
+            curl_sd: 0.05,
+            spread: (0.0, 0.2),
+            split_mean: -0.85,
+            thumb: ThumbSpec::Fixed(THUMB_ADDUCTED_DEG),
+            ..base
+        },
+        Gesture::Lateral => GestureSpec {
+            curl: [0.62, 0.78, 0.85, 0.9],
+            spread: (0.0, 0.15),
+            thumb: ThumbSpec::Side(Index, 1),
+            thumb_prior_deg: Some(THUMB_ADDUCTED_DEG),
+            ..base
+        },
+        Gesture::IndexFingerExtension => GestureSpec {
+            curl: [0.08, 0.72, 0.76, 0.8],
+            spread: (0.0, 0.2),
+            thumb: ThumbSpec::Over(Middle),
+            ..base
+        },
+        Gesture::ExtensionType => GestureSpec {
+            curl: [0.25, 0.25, 0.27, 0.3],
+            curl_sd: 0.05,
+            spread: (0.0, 0.4),
+            split_mean: 0.55,
+            thumb: ThumbSpec::Opposed(&[Index, Middle], 35.0),
+            thumb_prior_deg: Some(THUMB_OPPOSED_DEG),
+            ..base
+        },
+        Gesture::WritingTripod => GestureSpec {
+            curl: [0.42, 0.55, 0.75, 0.85],
+            spread: (0.0, 0.2),
+            thumb: ThumbSpec::Opposed(&[Index], 12.0),
+            ..base
+        },
+        Gesture::ParallelExtension => GestureSpec {
+            curl: [0.38, 0.38, 0.38, 0.4],
+            curl_sd: 0.04,
+            spread: (0.0, 0.1),
+            split_mean: 0.85,
+            thumb: ThumbSpec::Opposed(&[Index, Middle], 12.0),
+            thumb_prior_deg: Some(THUMB_ADDUCTED_DEG),
+            ..base
+        },
+        Gesture::TipPinch => GestureSpec {
+            curl: [0.62, 0.7, 0.75, 0.8],
+            curl_sd: 0.05,
+            spread: (0.0, 0.3),
+            split_mean: -0.1,
+            thumb: ThumbSpec::Contact(Index),
+            ..base
+        },
+        Gesture::Quadpod => GestureSpec {
+            curl: [0.45, 0.45, 0.48, 0.6],
+            curl_sd: 0.07,
+            spread: (0.0, 0.3),
+            thumb: ThumbSpec::Pads(&[Index, Middle, Ring]),
+            ..base
+        },
     }
 }
+
+/// Thumb angles (degrees, T CMC abduction, CMC flexion, MCP abduction, MCP flexion, IP
+/// flexion) held out from the hand (counting, call me, L).
+const THUMB_OUT_DEG: [f64; 5] = [0.0, -25.0, 0.0, -5.0, 0.0];
+/// An abducted thumb opposing the fingers: the start of the opposition grasps' solves.
+const THUMB_OPPOSED_DEG: [f64; 5] = [25.0, 35.0, 0.0, 15.0, 10.0];
+/// An adducted thumb along the index: the start of the adducted grasps' solves.
+const THUMB_ADDUCTED_DEG: [f64; 5] = [-20.0, 35.0, 0.0, 5.0, 5.0];
 
 const FINGERS: [Finger; 4] = [Finger::Index, Finger::Middle, Finger::Ring, Finger::Pinky];
 const MCP_FULL_DEG: f64 = 85.0;
@@ -493,7 +1023,7 @@ fn finger_angles<R: Rng + ?Sized>(
             rho * e + (1.0 - rho * rho).sqrt() * n
         };
         let curl = spec.curl[i] + relaxed_shift + spec.curl_sd * e;
-        let split = split_common + 0.05 * draw_normal(&mut rng);
+        let split = split_common + 0.05 * draw_normal(&mut rng) + spec.split_mean;
         let mcp = curl * MCP_FULL_DEG * (1.0 + split);
         let pip = curl * PIP_FULL_DEG * (1.0 - split);
         let dip = 2.0 / 3.0 * pip + 3.0 * draw_normal(&mut rng);
@@ -622,15 +1152,34 @@ impl FrameSampler {
     /// A hand of a given shape from a caller's RNG.
     pub fn sample_with<R: Rng + ?Sized>(&self, shape: &HandShape, rng: &mut R) -> SampledHand {
         let cfg = &self.config;
-        let gesture = Gesture::ALL[weighted_choice(rng, &cfg.gesture_weights)];
+        let gesture = Gesture::ALL[weighted_choice(rng, &cfg.kind_weights())];
         let view = ViewKind::ALL[weighted_choice(rng, &cfg.view_weights)];
         let mut params = HandParams::from_parts(shape, &HandPose::default());
         let angles = self.gesture_angles(gesture, rng);
         params.angles_mut().copy_from_slice(&angles);
-        if let ThumbSpec::Contact(f) = gesture_spec(gesture).thumb {
+        let thumb = gesture_spec(gesture).thumb;
+        if let ThumbSpec::Contact(f) = thumb {
             let prior = self.thumb_templates[gesture.index()];
             let dims = HandDimensions::for_shape(shape);
             fit_contact(&self.model, &self.limits, &mut params, f, &dims, &prior, 4);
+        } else if thumb.refit_each_frame() {
+            // The wide prior's contacts, solved on this hand; an object's size varies.
+            let prior = self.thumb_templates[gesture.index()];
+            let size = hand_size(shape);
+            let scale = match thumb {
+                ThumbSpec::Opposed(..) => size * uniform(rng, (0.85, 1.15)),
+                _ => size,
+            };
+            let dims = HandDimensions::for_shape(shape);
+            fit_thumb(
+                &self.model,
+                &self.limits,
+                &mut params,
+                |j| wide_thumb_target(j, thumb, &dims, scale),
+                &prior,
+                50.0,
+                4,
+            );
         }
         let arm = self.view_and_place(view, &mut params, rng);
         SampledHand {
@@ -826,6 +1375,67 @@ fn contact_target(j: &Joints, f: Finger, dims: &HandDimensions) -> Vector3<f64> 
     tip + dir * gap
 }
 
+/// The thumb tip's target of the wide prior's thumb kinds ([`ThumbSpec::refit_each_frame`]):
+/// `scale` multiplies the typical hand's distances (the hand's size, an object's).
+fn wide_thumb_target(
+    j: &Joints,
+    thumb: ThumbSpec,
+    dims: &HandDimensions,
+    scale: f64,
+) -> Vector3<f64> {
+    let ttip = j[Joint::TTIP.index()];
+    let toward_thumb = |p: Vector3<f64>| {
+        let d = ttip - p;
+        if d.norm() > 1e-6 {
+            d.normalize()
+        } else {
+            -Vector3::z()
+        }
+    };
+    let centroid = |fs: &[Finger]| {
+        fs.iter()
+            .fold(Vector3::zeros(), |a, f| a + j[f.chain_joints()[2].index()])
+            / fs.len() as f64
+    };
+    // The hand's axes from its joints: toward the fingers, toward the thumb, out of the palm.
+    let distal = (j[Joint::MMCP.index()] - j[Joint::W.index()]).normalize();
+    let radial = (j[Joint::IMCP.index()] - j[Joint::PMCP.index()]).normalize();
+    let palmar = radial.cross(&distal).normalize();
+    let thumb_pad = dims.bone_radius_mm[0][2];
+    match thumb {
+        ThumbSpec::Pads(fs) => {
+            let c = centroid(fs);
+            let r = fs
+                .iter()
+                .map(|f| dims.bone_radius_mm[f.index()][2])
+                .sum::<f64>()
+                / fs.len() as f64;
+            c + toward_thumb(c) * (CONTACT_SHARE * (r + thumb_pad))
+        }
+        ThumbSpec::Opposed(fs, gap_mm) => {
+            let c = centroid(fs);
+            c + toward_thumb(c) * (gap_mm * scale)
+        }
+        ThumbSpec::Side(f, k) => {
+            let c = f.chain_joints();
+            let base = j[f.base_joint().index()];
+            let points = [base, j[c[0].index()], j[c[1].index()], j[c[2].index()]];
+            let mid = (points[k] + points[k + 1]) * 0.5;
+            let r = dims.bone_radius_mm[f.index()][k] + thumb_pad;
+            mid + radial * (CONTACT_SHARE * r)
+        }
+        ThumbSpec::Beside(f, [d, r, p]) => {
+            j[f.chain_joints()[2].index()] + (distal * d + radial * r + palmar * p) * scale
+        }
+        ThumbSpec::Palm => {
+            let base = (j[Joint::RMCP.index()] + j[Joint::PMCP.index()]) * 0.5;
+            base - distal * (15.0 * scale)
+                + palmar * (CONTACT_SHARE * (dims.palm_half_thickness_mm + thumb_pad))
+        }
+        _ => ttip,
+    }
+}
+
 fn fit_contact(
     model: &HandModel,
     limits: &JointLimits,
@@ -855,9 +1465,16 @@ fn solve_thumb_template(model: &HandModel, limits: &JointLimits, g: Gesture) -> 
         ThumbSpec::Random => {
             return RELAXED_THUMB_BOX_DEG.map(|(lo, hi)| (0.5 * (lo + hi)).to_radians())
         }
-        ThumbSpec::Over(_) => deg([15.0, 40.0, 0.0, 35.0, 30.0]),
-        ThumbSpec::Contact(_) => deg([0.0, 35.0, 0.0, 30.0, 30.0]),
+        ThumbSpec::Over(_) => deg(spec
+            .thumb_prior_deg
+            .unwrap_or([15.0, 40.0, 0.0, 35.0, 30.0])),
+        ThumbSpec::Contact(_) => deg(spec.thumb_prior_deg.unwrap_or([0.0, 35.0, 0.0, 30.0, 30.0])),
         ThumbSpec::Up => deg([-10.0, 0.0, 0.0, 0.0, 0.0]),
+        ThumbSpec::Pads(_)
+        | ThumbSpec::Opposed(..)
+        | ThumbSpec::Side(..)
+        | ThumbSpec::Beside(..)
+        | ThumbSpec::Palm => deg(spec.thumb_prior_deg.unwrap_or([0.0, 35.0, 0.0, 30.0, 30.0])),
     };
     let shape = HandShape::typical_adult();
     let dims = HandDimensions::typical_adult();
@@ -894,6 +1511,15 @@ fn solve_thumb_template(model: &HandModel, limits: &JointLimits, g: Gesture) -> 
                 60,
             );
         }
+        t if t.refit_each_frame() => fit_thumb(
+            model,
+            limits,
+            &mut p,
+            |j| wide_thumb_target(j, t, &dims, 1.0),
+            &start,
+            50.0,
+            60,
+        ),
         _ => {}
     }
     std::array::from_fn(|k| p.0[angle_index(Finger::Thumb, k)])

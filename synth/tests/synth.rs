@@ -5,9 +5,9 @@ use kinehand_depth::{DepthFrame, Intrinsics};
 use kinehand_hand::prelude::*;
 use kinehand_synth::render::{hand_size, project_to_pixel};
 use kinehand_synth::{
-    subject_shape, Background, DepthImage, FrameSampler, Gesture, HandDimensions, NoiseOptions,
-    RenderOptions, Renderer, SamplerConfig, SensorNoise, SynthConfig, SynthFrame, SynthRng,
-    Synthesizer, ViewKind, Wall,
+    subject_shape, Background, DepthImage, FrameSampler, Gesture, GestureFamily, HandDimensions,
+    NoiseOptions, RenderOptions, Renderer, SamplerConfig, SensorNoise, SynthConfig, SynthFrame,
+    SynthRng, Synthesizer, ViewKind, Wall,
 };
 use nalgebra::{Rotation3, Vector3};
 use std::time::Instant;
@@ -331,7 +331,14 @@ fn sampled_poses_stay_inside_the_limits_and_cover_gestures_and_views() {
         assert!(h.params.0.iter().all(|v| v.is_finite()));
     }
     assert_eq!(stats.angles_violating, 0, "{stats:?}");
-    assert!(gestures.iter().all(|&n| n > 150), "{gestures:?}");
+    // The default (gestures) prior draws its eight gestures, none of the wide prior's kinds.
+    for g in Gesture::ALL {
+        let n = gestures[g.index()];
+        match g.family() {
+            GestureFamily::Gestures => assert!(n > 150, "{}: {gestures:?}", g.name()),
+            _ => assert_eq!(n, 0, "{}", g.name()),
+        }
+    }
     assert!(views.iter().all(|&n| n > 300), "{views:?}");
     let near = depths.iter().filter(|&&z| z < 350.0).count();
     let far = depths.iter().filter(|&&z| z > 800.0).count();

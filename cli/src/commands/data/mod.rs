@@ -8,8 +8,9 @@
 pub mod fakenect;
 pub mod labels;
 pub mod prepare;
+pub mod stream;
 
-use crate::args::{Format, PopulationArg};
+use crate::args::{Format, PopulationArg, PriorArg};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -30,6 +31,9 @@ use std::time::Instant;
 pub enum DataCommand {
     /// Render synthetic subjects into pre-processed shards.
     Synth(SynthArgs),
+    /// Synthetic training frames on standard output, each a hand of its own, pre-processed and
+    /// pooled (the trainer's fresh data: training/kinehand_training/stream.py).
+    Stream(stream::StreamArgs),
     /// Pre-process a real dataset (NYU, ICVL, MSRA, HANDS 2017) into shards, Λ fitted to its
     /// labels.
     Prepare(prepare::PrepareArgs),
@@ -100,9 +104,19 @@ pub struct SynthArgs {
     spread: bool,
     /// Largest tilt of the palm-front and back-front views out of the image plane, about
     /// each image axis, degrees: 35 keeps the palm or back facing the camera (round 1's
-    /// sets); up to 90 adds side-on hands and fingers pointing at the camera.
-    #[arg(long, default_value_t = 35.0)]
-    max_tilt_deg: f64,
+    /// sets; the default); up to 90 adds side-on hands and fingers pointing at the camera
+    /// (80 is the default with --prior wide).
+    #[arg(long)]
+    max_tilt_deg: Option<f64>,
+    /// Pose prior: gestures (eight gestures, round 1's data) or wide (those, everyday
+    /// gestures and grasp types of the GRASP taxonomy, with side-on views: docs/TRAINING.md).
+    #[arg(
+        long,
+        value_enum,
+        default_value = "gestures",
+        conflicts_with = "from_fit"
+    )]
+    prior: PriorArg,
     /// Poses and views: distinct for every frame of every subject, or shared (frame i of
     /// every subject has the same pose and view on another hand: round 1's sets, which the
     /// default model's recipe keeps so that its data stay the same).
@@ -144,6 +158,8 @@ struct SynthManifest {
     spread: bool,
     /// The front views' largest out-of-plane tilt, degrees.
     max_tilt_deg: f64,
+    /// The pose prior (`gestures`, `wide`).
+    prior: &'static str,
     /// `distinct`: frame i of subject k draws its pose and view as frame k·F + i (F frames
     /// per subject); `shared`: as frame i.
     poses: &'static str,
@@ -164,6 +180,7 @@ struct SynthManifest {
 pub fn run(command: DataCommand) -> Result<()> {
     match command {
         DataCommand::Synth(a) => synth(a),
+        DataCommand::Stream(a) => stream::run(a),
         DataCommand::Prepare(a) => prepare::run(a),
         DataCommand::Sheet(a) => sheet(a),
         DataCommand::Labels(a) => labels::run(a),
@@ -248,11 +265,10 @@ fn synth(args: SynthArgs) -> Result<()> {
     if subjects > SUBJECTS_PER_SEED || args.seed > MAX_SEED {
         bail!("--subjects must be at most {SUBJECTS_PER_SEED} and --seed at most {MAX_SEED} (subject ids are seed·1000 + k in an i32)");
     }
-    if !(0.0..=90.0).contains(&args.max_tilt_deg) {
-        bail!(
-            "--max-tilt-deg {} must be within 0 to 90 degrees",
-            args.max_tilt_deg
-        );
+    let prior: kinehand_synth::PosePrior = args.prior.into();
+    let max_tilt_deg = args.max_tilt_deg.unwrap_or(prior.max_tilt_deg());
+    if !(0.0..=90.0).contains(&max_tilt_deg) {
+        bail!("--max-tilt-deg {max_tilt_deg} must be within 0 to 90 degrees");
     }
     let intrinsics = intrinsics_of(args.camera.into());
     let mut config = SynthConfig::new(args.seed, intrinsics);
@@ -261,7 +277,8 @@ fn synth(args: SynthArgs) -> Result<()> {
     }
     config.sampler.population = args.population.into();
     config.sampler.spread_over = args.spread.then_some(subjects);
-    config.sampler.max_tilt_rad = args.max_tilt_deg.to_radians();
+    config.sampler.prior = prior;
+    config.sampler.max_tilt_rad = max_tilt_deg.to_radians();
     let sampler = FrameSampler::new(config.sampler)?;
     let shapes: Vec<_> = match &given {
         Some(g) => g.iter().map(|frames| frames[0].shape()).collect(),
@@ -342,7 +359,11 @@ fn synth(args: SynthArgs) -> Result<()> {
             None => config.sampler.population.name(),
         },
         spread: args.spread,
-        max_tilt_deg: args.max_tilt_deg,
+        max_tilt_deg,
+        prior: match &given {
+            Some(_) => "from-fit",
+            None => prior.name(),
+        },
         poses: args.poses.name(),
         from_fit: args.from_fit.as_ref().map(|p| p.display().to_string()),
         resample_views: args.resample_views,
@@ -399,19 +420,30 @@ impl Worker {
         reference: f64,
         given: Option<(&HandParams, ArmPose)>,
     ) -> Result<ShardSample> {
+        // Deferred frames: with a background only the pixels the sample reads are computed
+        // (the same values as a whole frame's, so the same samples).
         match given {
             Some((p, arm)) => {
                 self.synth
-                    .render_into(p, &arm, subject, frame_seed, index, &mut self.frame)?
+                    .render_deferred(p, &arm, subject, frame_seed, index, &mut self.frame)?
             }
             None => self
                 .synth
-                .synth_frame_into(subject, frame_seed, index, &mut self.frame)?,
+                .synth_frame_deferred(subject, frame_seed, index, &mut self.frame)?,
         }
-        let f = &self.frame;
+        let (synth, f) = (&mut self.synth, &mut self.frame);
         self.builder
-            .build(
-                &f.frame,
+            .build_lazy(
+                &mut f.frame,
+                |frame, cols, rows| {
+                    let rect = kinehand_synth::PixelRect {
+                        u0: cols.start,
+                        u1: cols.end,
+                        v0: rows.start,
+                        v1: rows.end,
+                    };
+                    synth.complete(frame, rect)
+                },
                 &f.joints,
                 &f.joints,
                 subject_id,
