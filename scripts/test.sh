@@ -15,4 +15,7 @@ cargo clippy -p kinehand -p kinehand-camera --all-targets --locked -- -D warning
 cargo test --workspace --locked --features "${KINEHAND_CAMERA_FEATURES:+$KINEHAND_CAMERA_FEATURES,}kinehand/rerun"
 ruff check training scripts
 ruff format --check training scripts
-(cd training && python -m pytest -q)
+# The Python tests run the renderer's stream and the trainer's native windows: release builds
+# (what training uses), required here so that none of those tests is skipped.
+cargo build --release --locked -p kinehand -p kinehand-train-kernels
+(cd training && KINEHAND_REQUIRE_BINARIES=1 python -m pytest -q)

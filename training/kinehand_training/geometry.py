@@ -86,6 +86,22 @@ def sample_augmentation(
     return a, beta, tau
 
 
+def augmentation_theta(a: Tensor, beta: Tensor, tau: Tensor) -> Tensor:
+    """The `affine_grid` matrix (B, 2, 3) of the augmentation j' = a · Rz(β) · j + τ: output
+    (augmented) point p' samples the source at p = Rz(-β)(p' - τ) / a, in input coordinates."""
+    B = a.size(0)
+    rinv = rot_z(beta)[:, :2, :2].transpose(1, 2)  # Rz(-β), 2×2
+    theta = torch.zeros(B, 2, 3, dtype=a.dtype, device=a.device)
+    theta[:, :, :2] = rinv / a[:, None, None]
+    theta[:, :, 2] = -(rinv @ (tau[:, :2, None] / HALF_MM)).squeeze(-1) / a[:, None]
+    return theta
+
+
+def augment_joints(joints: Tensor, a: Tensor, beta: Tensor, tau: Tensor) -> Tensor:
+    """j' = a · Rz(β) · j + τ for joints (B, J, 3)."""
+    return a[:, None, None] * (joints @ rot_z(beta).transpose(1, 2)) + tau[:, None, :]
+
+
 def augment(
     images: Tensor, joints: Tensor, a: Tensor, beta: Tensor, tau: Tensor
 ) -> tuple[Tensor, Tensor]:
@@ -94,15 +110,56 @@ def augment(
     The image moves with the joints: output point p' samples the input at
     p = Rz(-β)(p' - τ) / a and its depth becomes a · z + τ_z; background stays +1.
     """
-    B = images.size(0)
-    r = rot_z(beta)
-    joints_out = a[:, None, None] * (joints @ r.transpose(1, 2)) + tau[:, None, :]
-    rinv = r[:, :2, :2].transpose(1, 2)  # Rz(-β), 2×2
-    theta = torch.zeros(B, 2, 3, dtype=images.dtype, device=images.device)
-    theta[:, :, :2] = rinv / a[:, None, None]
-    theta[:, :, 2] = -(rinv @ (tau[:, :2, None] / HALF_MM)).squeeze(-1) / a[:, None]
+    theta = augmentation_theta(a, beta, tau)
     depth = warp(images, theta, images.size(-1), a, tau[:, 2] / HALF_MM, out_gain=True)
-    return depth, joints_out
+    return depth, augment_joints(joints, a, beta, tau)
+
+
+def compose(outer: Tensor, inner: Tensor) -> Tensor:
+    """The `affine_grid` matrix of sampling through `inner`, then `outer` (both (B, 2, 3)):
+    output c -> inner(c) -> outer(inner(c)) in the source."""
+    lin = outer[:, :, :2] @ inner[:, :, :2]
+    off = (outer[:, :, :2] @ inner[:, :, 2:]).squeeze(-1) + outer[:, :, 2]
+    return torch.cat([lin, off.unsqueeze(-1)], dim=2)
+
+
+def sample(source: Tensor, theta: Tensor, size: int, gain: Tensor, offset: Tensor) -> Tensor:
+    """`warp(source, theta, size, gain, offset, out_gain=False)`, natively
+    (`kernels.sample`, the service's sampler) when the trainer's kernels are built and no
+    gradient is asked for."""
+    from . import kernels
+
+    on_cpu = source.device.type == "cpu"
+    if on_cpu and kernels.available() and not (source.requires_grad or theta.requires_grad):
+        return kernels.sample(source, theta, size, gain, offset)
+    return warp(source, theta, size, gain, offset, out_gain=False)
+
+
+def augmented_image(source: Tensor, a: Tensor, beta: Tensor, tau: Tensor) -> Tensor:
+    """`augment`'s image, sampled from `source` (B, 1, n, n: the input or its pooling) at the
+    source's own size (its depth a·z + τ_z is (z - offset)/gain with gain 1/a)."""
+    theta = augmentation_theta(a, beta, tau)
+    return sample(source, theta, source.size(-1), 1.0 / a, -tau[:, 2] / (a * HALF_MM))
+
+
+def augmented_window(
+    source: Tensor,
+    a: Tensor,
+    beta: Tensor,
+    tau: Tensor,
+    t: Tensor,
+    alpha: Tensor,
+    s: Tensor,
+    crop_px: int,
+) -> Tensor:
+    """`normalize_window` of the augmented image, sampled from the un-augmented `source` in
+    one pass: the window's grid mapped through the augmentation's inverse, and the depth
+    mapping z -> (a·z + τ_z - t_z) / s as one gain and offset. The trainer's windows: one
+    bilinear sampling of a pooled crop, as the service's are, instead of a full-resolution
+    warp, a pooling and a second sampling."""
+    theta = compose(augmentation_theta(a, beta, tau), normalize_theta(t, alpha, s))
+    offset = (t[:, 2] - tau[:, 2]) / (a * HALF_MM)
+    return sample(source, theta, crop_px, s / a, offset)
 
 
 # -----------------------------------------------------------------------------

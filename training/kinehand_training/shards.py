@@ -44,6 +44,90 @@ def shard_indices(root: Path) -> list[int]:
     return sorted(int(m.group(1)) for p in root.iterdir() if (m := pat.match(p.name)))
 
 
+@dataclass
+class PooledSet:
+    """A shard folder as the trainer reads it: each crop average-pooled by 2 and by 4 over
+    measured pixels (`geometry.pool_depth`, what the cascade's `sources` gives and the
+    service computes), float16; the crops themselves are not kept (a few for the export's
+    check). The trainer samples every network input from these with the augmentation
+    composed into the window (`geometry.augmented_window`)."""
+
+    half: torch.Tensor  # (N, 1, 88, 88) float16
+    quarter: torch.Tensor  # (N, 1, 44, 44) float16
+    joints: torch.Tensor  # (N, 21, 3) float32, cube frame mm
+    subject: torch.Tensor  # (N,) int32
+    params: torch.Tensor  # (N, 61) float32
+    has_params: torch.Tensor  # (N,) bool
+    sample: torch.Tensor  # (≤ 8, 176, 176) float32: the first crops, for the export's check
+    manifest: dict
+
+    def __len__(self) -> int:
+        return self.half.size(0)
+
+
+def pooled(images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Crops (B, 176, 176) -> their poolings by 2 and by 4 as float16, (B, 1, 88, 88) and
+    (B, 1, 44, 44)."""
+    from .geometry import pool_depth
+
+    half = pool_depth(images.float().unsqueeze(1), 2)
+    return half.half(), pool_depth(half, 2).half()
+
+
+def load_pooled(root: str | Path, limit: int | None = None) -> PooledSet:
+    """Load every shard of `root` (at most `limit` samples) pooled, one shard at a time (the
+    crops of a whole set never sit in memory)."""
+    root = Path(root)
+    indices = shard_indices(root)
+    if not indices:
+        raise FileNotFoundError(f"{root}: no shard_NNNNN_images.npy files")
+    parts: dict[str, list] = {a: [] for a in ("half", "quarter", *ARRAYS[1:])}
+    total = 0
+    sample = None
+    for i in indices:
+        n = None
+        take = 0
+        for a in ARRAYS:
+            v = np.load(root / f"shard_{i:05d}_{a}.npy", mmap_mode="r")
+            if n is None:
+                n = v.shape[0]
+                take = n if limit is None else min(n, limit - total)
+            if v.shape[0] != n:
+                raise ValueError(f"{root}: shard {i} array {a} has {v.shape[0]} rows, not {n}")
+            if a == "images":
+                images = torch.from_numpy(np.array(v[:take]))
+                if sample is None:
+                    sample = images[:8].float().clone()
+                half, quarter = pooled(images)
+                parts["half"].append(half)
+                parts["quarter"].append(quarter)
+            else:
+                parts[a].append(np.array(v[:take]))
+        total += take
+        if limit is not None and total >= limit:
+            break
+    manifest = read_manifest(root)
+    cat = {a: np.concatenate(parts[a]) for a in ARRAYS[1:]}
+    return PooledSet(
+        half=torch.cat(parts["half"]),
+        quarter=torch.cat(parts["quarter"]),
+        joints=torch.from_numpy(cat["joints_cube"].astype(np.float32)),
+        subject=torch.from_numpy(cat["subject"].astype(np.int32)),
+        params=torch.from_numpy(cat["params"].astype(np.float32)),
+        has_params=torch.from_numpy(cat["has_params"].astype(bool)),
+        sample=sample,
+        manifest=manifest,
+    )
+
+
+def read_manifest(root: Path) -> dict:
+    """synth.json or prepare.json of a shard folder ({} if neither)."""
+    for name in ("synth.json", "prepare.json"):
+        if (root / name).exists():
+            return json.loads((root / name).read_text())
+    return {}
+
+
 def load(root: str | Path, limit: int | None = None) -> ShardSet:
     """Load every shard of `root` (at most `limit` samples)."""
     root = Path(root)
@@ -65,10 +149,7 @@ def load(root: str | Path, limit: int | None = None) -> ShardSet:
         total += take
         if limit is not None and total >= limit:
             break
-    manifest = {}
-    for name in ("synth.json", "prepare.json"):
-        if (root / name).exists():
-            manifest = json.loads((root / name).read_text())
+    manifest = read_manifest(root)
     cat = {a: np.concatenate(v) for a, v in parts.items()}
     return ShardSet(
         images=torch.from_numpy(cat["images"]),
