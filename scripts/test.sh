@@ -17,5 +17,5 @@ ruff check training scripts
 ruff format --check training scripts
 # The Python tests run the renderer's stream and the trainer's native windows: release builds
 # (what training uses), required here so that none of those tests is skipped.
-cargo build --release --locked -p kinehand -p kinehand-train-kernels
+cargo build --release --locked -p kinehand -p kinehand-datagen -p kinehand-train-kernels
 (cd training && KINEHAND_REQUIRE_BINARIES=1 python -m pytest -q)

@@ -3,32 +3,13 @@
 //! the population, and the range parsers.
 
 use anyhow::{bail, ensure, Context, Result};
-use clap::{Args, ValueEnum};
+use clap::Args;
 use kinehand_client::prelude::*;
 use kinehand_hand::joint_map::DatasetFormat;
-use kinehand_synth::{Population, PosePrior};
 use std::ops::Range;
 use std::path::PathBuf;
 
-/// A dataset format on the command line.
-#[derive(Clone, Copy, ValueEnum)]
-pub enum Format {
-    Nyu,
-    Icvl,
-    Msra,
-    Hands17,
-}
-
-impl From<Format> for DatasetFormat {
-    fn from(f: Format) -> Self {
-        match f {
-            Format::Nyu => DatasetFormat::Nyu,
-            Format::Icvl => DatasetFormat::Icvl,
-            Format::Msra => DatasetFormat::Msra,
-            Format::Hands17 => DatasetFormat::Hands17,
-        }
-    }
-}
+pub use kinehand_datagen::args::{Format, PopulationArg, PriorArg};
 
 /// Which service and stream.
 #[derive(Args, Clone)]
@@ -161,40 +142,6 @@ pub fn check_seconds(name: &str, s: f64) -> Result<()> {
         "{name} {s} must be a positive number of seconds"
     );
     Ok(())
-}
-
-/// `--population`.
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum PopulationArg {
-    Adults,
-    ChildrenToAdults,
-    All,
-}
-
-impl From<PopulationArg> for Population {
-    fn from(p: PopulationArg) -> Self {
-        match p {
-            PopulationArg::Adults => Population::Adults,
-            PopulationArg::ChildrenToAdults => Population::ChildrenToAdults,
-            PopulationArg::All => Population::All,
-        }
-    }
-}
-
-/// `--prior`: the synthetic hands' pose prior.
-#[derive(Clone, Copy, PartialEq, Eq, ValueEnum)]
-pub enum PriorArg {
-    Gestures,
-    Wide,
-}
-
-impl From<PriorArg> for PosePrior {
-    fn from(p: PriorArg) -> Self {
-        match p {
-            PriorArg::Gestures => PosePrior::Gestures,
-            PriorArg::Wide => PosePrior::Wide,
-        }
-    }
 }
 
 /// Parses `START..END` (half-open, within `len` frames).

@@ -8,19 +8,17 @@
 pub mod fakenect;
 pub mod labels;
 pub mod prepare;
-pub mod stream;
 
 use crate::args::{Format, PopulationArg, PriorArg};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
 use kinehand_data::readers::intrinsics_of;
-use kinehand_data::shards::{SampleBuilder, ShardSample, ShardWriter};
+use kinehand_data::shards::ShardWriter;
 use kinehand_depth::localize::{LocalizeConfig, Localizer};
 use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_depth::Intrinsics;
-use kinehand_hand::params::HandParams;
-use kinehand_synth::{ArmPose, FrameSampler, SynthConfig, SynthFrame, Synthesizer};
+use kinehand_synth::{ArmPose, FrameSampler, SynthConfig, Synthesizer};
 use nalgebra::Vector3;
 use rayon::prelude::*;
 use serde::Serialize;
@@ -33,7 +31,7 @@ pub enum DataCommand {
     Synth(SynthArgs),
     /// Synthetic training frames on standard output, each a hand of its own, pre-processed and
     /// pooled (the trainer's fresh data: training/kinehand_training/stream.py).
-    Stream(stream::StreamArgs),
+    Stream(kinehand_datagen::stream::StreamArgs),
     /// Pre-process a real dataset (NYU, ICVL, MSRA, HANDS 2017) into shards, Λ fitted to its
     /// labels.
     Prepare(prepare::PrepareArgs),
@@ -180,7 +178,7 @@ struct SynthManifest {
 pub fn run(command: DataCommand) -> Result<()> {
     match command {
         DataCommand::Synth(a) => synth(a),
-        DataCommand::Stream(a) => stream::run(a),
+        DataCommand::Stream(a) => kinehand_datagen::stream::run(a),
         DataCommand::Prepare(a) => prepare::run(a),
         DataCommand::Sheet(a) => sheet(a),
         DataCommand::Labels(a) => labels::run(a),
@@ -241,9 +239,7 @@ fn sheet(args: SheetArgs) -> Result<()> {
     Ok(())
 }
 
-/// Subject ids in synthetic shards are `seed · SUBJECTS_PER_SEED + k`: unique across seeds, so
-/// seen/unseen splits can be decided from the ids alone.
-pub const SUBJECTS_PER_SEED: u32 = 1000;
+use kinehand_datagen::{SampleMaker, SUBJECTS_PER_SEED};
 const MAX_SEED: u64 = (i32::MAX as u64) / SUBJECTS_PER_SEED as u64 - 1;
 
 fn synth(args: SynthArgs) -> Result<()> {
@@ -313,7 +309,7 @@ fn synth(args: SynthArgs) -> Result<()> {
         let samples = (next..end)
             .into_par_iter()
             .map_init(
-                || Worker::new(&config, intrinsics, cube),
+                || SampleMaker::new(&config, intrinsics, cube),
                 |w, i| {
                     let w = w.as_mut().map_err(|e| anyhow::anyhow!("{e}"))?;
                     let (subject, index) = frame_of[i as usize];
@@ -391,65 +387,4 @@ fn synth(args: SynthArgs) -> Result<()> {
         summary.samples as f64 / seconds
     );
     Ok(())
-}
-
-/// One thread's synthesizer, localizer and pre-processor.
-struct Worker {
-    synth: Synthesizer,
-    frame: SynthFrame,
-    builder: SampleBuilder,
-}
-
-impl Worker {
-    fn new(config: &SynthConfig, intrinsics: Intrinsics, cube: CubeConfig) -> Result<Worker> {
-        Ok(Worker {
-            synth: Synthesizer::new(config.clone())?,
-            frame: SynthFrame::empty(intrinsics),
-            builder: SampleBuilder::new(cube),
-        })
-    }
-
-    /// Frame `index` of `subject`: sampled, or the given hand (`given`, camera frame) with a
-    /// straight forearm.
-    fn sample(
-        &mut self,
-        subject: u32,
-        subject_id: i32,
-        frame_seed: u64,
-        index: u64,
-        reference: f64,
-        given: Option<(&HandParams, ArmPose)>,
-    ) -> Result<ShardSample> {
-        // Deferred frames: with a background only the pixels the sample reads are computed
-        // (the same values as a whole frame's, so the same samples).
-        match given {
-            Some((p, arm)) => {
-                self.synth
-                    .render_deferred(p, &arm, subject, frame_seed, index, &mut self.frame)?
-            }
-            None => self
-                .synth
-                .synth_frame_deferred(subject, frame_seed, index, &mut self.frame)?,
-        }
-        let (synth, f) = (&mut self.synth, &mut self.frame);
-        self.builder
-            .build_lazy(
-                &mut f.frame,
-                |frame, cols, rows| {
-                    let rect = kinehand_synth::PixelRect {
-                        u0: cols.start,
-                        u1: cols.end,
-                        v0: rows.start,
-                        v1: rows.end,
-                    };
-                    synth.complete(frame, rect)
-                },
-                &f.joints,
-                &f.joints,
-                subject_id,
-                Some(&f.params),
-                reference,
-            )
-            .with_context(|| format!("subject {subject}, frame seed {frame_seed}, frame {index}"))
-    }
 }

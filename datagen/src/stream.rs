@@ -1,5 +1,6 @@
-//! `kinehand data stream`: synthetic training frames on standard output, for a trainer that
-//! takes fresh frames instead of stored shards (`training/kinehand_training/stream.py`).
+//! `kinehand data stream` (and `kinehand-datagen stream`): synthetic training frames on
+//! standard output, for a trainer that takes fresh frames instead of stored shards
+//! (`training/kinehand_training/stream.py`).
 //!
 //! Frame i of base seed B is a hand of its own: subject `i % 1000` of seed `B + i / 1000`
 //! (id `B·1000 + i`), its pose and view drawn from `(that seed, frame seed, i)`, rendered and
@@ -25,8 +26,8 @@
 //!
 //! The stream ends after `--count` frames, or when the reader closes the pipe (not an error).
 
-use super::Worker;
 use crate::args::{Format, PopulationArg, PriorArg};
+use crate::SampleMaker;
 use anyhow::{bail, Context, Result};
 use clap::Args;
 use kinehand_data::readers::intrinsics_of;
@@ -42,7 +43,7 @@ pub const MAGIC: &[u8; 8] = b"KHSTREAM";
 /// The record layout's version (bump it with any change of the table above).
 pub const FORMAT_VERSION: u32 = 1;
 /// Subjects per seed (ids seed·1000 + k, as `data synth` numbers them).
-const PER_SEED: u64 = super::SUBJECTS_PER_SEED as u64;
+const PER_SEED: u64 = crate::SUBJECTS_PER_SEED as u64;
 
 #[derive(Args)]
 pub struct StreamArgs {
@@ -155,7 +156,7 @@ pub fn run(args: StreamArgs) -> Result<()> {
             (next..end)
                 .into_par_iter()
                 .map_init(
-                    || Worker::new(&config, intrinsics, cube),
+                    || SampleMaker::new(&config, intrinsics, cube),
                     |w, i| {
                         let w = w.as_mut().map_err(|e| anyhow::anyhow!("{e}"))?;
                         let (seed, k) = (args.base_seed + i / PER_SEED, (i % PER_SEED) as u32);
