@@ -9,7 +9,7 @@ use kinehand_hand::joint_map::DatasetFormat;
 use std::ops::Range;
 use std::path::PathBuf;
 
-pub use kinehand_datagen::args::{Format, PopulationArg, PriorArg};
+pub use kinehand_datagen::args::{Format, PopulationArg};
 
 /// Which service and stream.
 #[derive(Args, Clone)]

@@ -26,15 +26,13 @@
 //!
 //! The stream ends after `--count` frames, or when the reader closes the pipe (not an error).
 
-use crate::args::{Format, PopulationArg, PriorArg};
+use crate::args::SceneArgs;
 use crate::SampleMaker;
 use anyhow::{bail, Context, Result};
 use clap::Args;
-use kinehand_data::readers::intrinsics_of;
 use kinehand_data::shards::ShardSample;
 use kinehand_depth::preprocess::CubeConfig;
 use kinehand_depth::window::{pool_depth2, HALF_PX, INPUT_LEN, INPUT_PX, QUARTER_PX};
-use kinehand_synth::SynthConfig;
 use rayon::prelude::*;
 use std::io::{ErrorKind, Write};
 
@@ -62,22 +60,8 @@ pub struct StreamArgs {
     /// Add the 176×176 crop itself to every record.
     #[arg(long)]
     crops: bool,
-    /// The sensor to simulate (that dataset's camera).
-    #[arg(long, value_enum, default_value = "hands17")]
-    camera: Format,
-    /// Add a wall and a body behind the hand.
-    #[arg(long)]
-    background: bool,
-    /// Whose hands (as `data synth --population`).
-    #[arg(long, value_enum, default_value = "adults")]
-    population: PopulationArg,
-    /// Largest tilt of the front views out of the image plane, degrees (as `data synth`:
-    /// the prior's own, 35 or 80, by default).
-    #[arg(long)]
-    max_tilt_deg: Option<f64>,
-    /// Pose prior (as `data synth --prior`).
-    #[arg(long, value_enum, default_value = "gestures")]
-    prior: PriorArg,
+    #[command(flatten)]
+    scene: SceneArgs,
     /// Rendering threads (default: rayon's, one per core).
     #[arg(long)]
     threads: Option<usize>,
@@ -95,11 +79,6 @@ pub fn record_len(crops: bool) -> usize {
 }
 
 pub fn run(args: StreamArgs) -> Result<()> {
-    let prior: kinehand_synth::PosePrior = args.prior.into();
-    let max_tilt_deg = args.max_tilt_deg.unwrap_or(prior.max_tilt_deg());
-    if !(0.0..=90.0).contains(&max_tilt_deg) {
-        bail!("--max-tilt-deg {max_tilt_deg} must be within 0 to 90 degrees");
-    }
     // ids base·1000 + i must stay within i32: frames below `end_of_ids`
     let first_id = args
         .base_seed
@@ -117,14 +96,8 @@ pub fn run(args: StreamArgs) -> Result<()> {
         Some(c) => args.start + c,
         None => end_of_ids,
     };
-    let intrinsics = intrinsics_of(args.camera.into());
-    let mut config = SynthConfig::new(args.base_seed, intrinsics);
-    if args.background {
-        config = config.with_background();
-    }
-    config.sampler.population = args.population.into();
-    config.sampler.prior = prior;
-    config.sampler.max_tilt_rad = max_tilt_deg.to_radians();
+    let config = args.scene.config(args.base_seed)?;
+    let intrinsics = config.sampler.intrinsics;
     let pool = match args.threads {
         Some(n) => rayon::ThreadPoolBuilder::new().num_threads(n).build()?,
         None => rayon::ThreadPoolBuilder::new().build()?,

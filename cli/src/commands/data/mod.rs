@@ -9,12 +9,11 @@ pub mod fakenect;
 pub mod labels;
 pub mod prepare;
 
-use crate::args::{Format, PopulationArg, PriorArg};
 use anyhow::{bail, Context, Result};
 use clap::{Args, Subcommand};
 use indicatif::{ProgressBar, ProgressStyle};
-use kinehand_data::readers::intrinsics_of;
 use kinehand_data::shards::ShardWriter;
+use kinehand_datagen::args::SceneArgs;
 use kinehand_depth::localize::{LocalizeConfig, Localizer};
 use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_depth::Intrinsics;
@@ -75,7 +74,7 @@ pub struct SynthArgs {
     /// frame's fitted Λ (real poses and each subject's fitted shape, in that dataset's camera)
     /// with a straight forearm, this command's noise and background. Subject k of the fit gets
     /// id seed·1000 + k.
-    #[arg(long, conflicts_with_all = ["subjects", "frames_per_subject", "spread"])]
+    #[arg(long, conflicts_with_all = ["subjects", "frames_per_subject", "spread", "prior"])]
     from_fit: Option<PathBuf>,
     /// With --from-fit: keep each hand's shape and angles, but draw its view and position as
     /// the sampler does (view kinds, --max-tilt-deg, distances): the fit's poses seen from
@@ -86,35 +85,12 @@ pub struct SynthArgs {
     /// subjects).
     #[arg(long, default_value_t = 0)]
     frame_seed: u64,
-    /// The sensor to simulate (that dataset's camera).
-    #[arg(long, value_enum, default_value = "hands17")]
-    camera: Format,
-    /// Add a wall and a body behind the hand.
-    #[arg(long)]
-    background: bool,
-    /// Whose hands: adults (0.8–1.2 × a typical adult hand, 148–222 mm long; round 1's
-    /// data), children-to-adults (0.6–1.15 ×, 111–213 mm) or all (0.6–1.2 ×, 111–222 mm).
-    #[arg(long, value_enum, default_value = "adults")]
-    population: PopulationArg,
+    #[command(flatten)]
+    scene: SceneArgs,
     /// Space the subjects' overall scales evenly over the population's range, smallest and
     /// largest included, instead of drawing them (test sets that span every hand size).
     #[arg(long)]
     spread: bool,
-    /// Largest tilt of the palm-front and back-front views out of the image plane, about
-    /// each image axis, degrees: 35 keeps the palm or back facing the camera (round 1's
-    /// sets; the default); up to 90 adds side-on hands and fingers pointing at the camera
-    /// (80 is the default with --prior wide).
-    #[arg(long)]
-    max_tilt_deg: Option<f64>,
-    /// Pose prior: gestures (eight gestures, round 1's data) or wide (those, everyday
-    /// gestures and grasp types of the GRASP taxonomy, with side-on views: docs/TRAINING.md).
-    #[arg(
-        long,
-        value_enum,
-        default_value = "gestures",
-        conflicts_with = "from_fit"
-    )]
-    prior: PriorArg,
     /// Poses and views: distinct for every frame of every subject, or shared (frame i of
     /// every subject has the same pose and view on another hand: round 1's sets, which the
     /// default model's recipe keeps so that its data stay the same).
@@ -261,20 +237,9 @@ fn synth(args: SynthArgs) -> Result<()> {
     if subjects > SUBJECTS_PER_SEED || args.seed > MAX_SEED {
         bail!("--subjects must be at most {SUBJECTS_PER_SEED} and --seed at most {MAX_SEED} (subject ids are seed·1000 + k in an i32)");
     }
-    let prior: kinehand_synth::PosePrior = args.prior.into();
-    let max_tilt_deg = args.max_tilt_deg.unwrap_or(prior.max_tilt_deg());
-    if !(0.0..=90.0).contains(&max_tilt_deg) {
-        bail!("--max-tilt-deg {max_tilt_deg} must be within 0 to 90 degrees");
-    }
-    let intrinsics = intrinsics_of(args.camera.into());
-    let mut config = SynthConfig::new(args.seed, intrinsics);
-    if args.background {
-        config = config.with_background();
-    }
-    config.sampler.population = args.population.into();
+    let mut config = args.scene.config(args.seed)?;
+    let intrinsics = config.sampler.intrinsics;
     config.sampler.spread_over = args.spread.then_some(subjects);
-    config.sampler.prior = prior;
-    config.sampler.max_tilt_rad = max_tilt_deg.to_radians();
     let sampler = FrameSampler::new(config.sampler)?;
     let shapes: Vec<_> = match &given {
         Some(g) => g.iter().map(|frames| frames[0].shape()).collect(),
@@ -349,16 +314,16 @@ fn synth(args: SynthArgs) -> Result<()> {
         frames_per_subject,
         frame_seed: args.frame_seed,
         camera: intrinsics,
-        background: args.background,
+        background: args.scene.background,
         population: match &given {
             Some(_) => "from-fit",
             None => config.sampler.population.name(),
         },
         spread: args.spread,
-        max_tilt_deg,
+        max_tilt_deg: args.scene.max_tilt_deg(),
         prior: match &given {
             Some(_) => "from-fit",
-            None => prior.name(),
+            None => config.sampler.prior.name(),
         },
         poses: args.poses.name(),
         from_fit: args.from_fit.as_ref().map(|p| p.display().to_string()),
