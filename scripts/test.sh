@@ -5,6 +5,12 @@ source "$(dirname "$0")/env.sh"
 source "$(dirname "$0")/camera_deps.sh"
 source "$(dirname "$0")/viewer_deps.sh"
 cd "$KINEHAND_ROOT"
+# The public hand data the tests read in place (KINEHAND_DATA, scripts/env.sh's default
+# ../shared/data): required, so that no test that needs it runs without it.
+if [ ! -f "$KINEHAND_DATA/nyu/test_labels_uvd.txt" ]; then
+    echo "test.sh: KINEHAND_DATA ($KINEHAND_DATA) has no nyu/test_labels_uvd.txt: point it at the folder of the public hand data" >&2
+    exit 1
+fi
 cargo fmt --all --check
 # Built once with the camera features (the tests run through them), and the default build
 # of the two crates that have features linted too.

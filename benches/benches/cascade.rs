@@ -6,7 +6,7 @@
 
 use criterion::{black_box, criterion_group, criterion_main, BenchmarkId, Criterion, Throughput};
 use kinehand_data::readers::open_dataset;
-use kinehand_data::shared_data_dir;
+use kinehand_data::require_data;
 use kinehand_depth::localize::{LocalizeConfig, Localizer};
 use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_estimator::{Estimate, Estimator, EstimatorOptions};
@@ -30,7 +30,7 @@ fn cascade(c: &mut Criterion) {
     let mut est = Estimator::load(&dir, EstimatorOptions::default()).unwrap_or_else(|e| {
         panic!("{e} (train it with scripts/train_default.sh or set KINEHAND_MODEL)")
     });
-    let reader = open_dataset(DatasetFormat::Nyu, &shared_data_dir().join("nyu"))
+    let reader = open_dataset(DatasetFormat::Nyu, &require_data("nyu"))
         .expect("the shared NYU frame (set KINEHAND_DATA)");
     let frame = reader.frame(0).unwrap().frame;
     let com = Localizer::new(LocalizeConfig::default())
@@ -89,7 +89,7 @@ fn steps(c: &mut Criterion) {
         pool_depth2, sample_window, SourcePlanes, WindowPose, WindowShape, HALF_PX, INPUT_PX,
         QUARTER_PX,
     };
-    let reader = open_dataset(DatasetFormat::Nyu, &shared_data_dir().join("nyu"))
+    let reader = open_dataset(DatasetFormat::Nyu, &require_data("nyu"))
         .expect("the shared NYU frame (set KINEHAND_DATA)");
     let frame = reader.frame(0).unwrap().frame;
     let com = Localizer::new(LocalizeConfig::default())

@@ -2,13 +2,13 @@
 
 use criterion::{black_box, criterion_group, criterion_main, Criterion};
 use kinehand_data::readers::open_dataset;
-use kinehand_data::shared_data_dir;
+use kinehand_data::require_data;
 use kinehand_depth::localize::{LocalizeConfig, Localizer};
 use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_hand::joint_map::DatasetFormat;
 
 fn depth(c: &mut Criterion) {
-    let reader = open_dataset(DatasetFormat::Nyu, &shared_data_dir().join("nyu"))
+    let reader = open_dataset(DatasetFormat::Nyu, &require_data("nyu"))
         .expect("the shared NYU frame (set KINEHAND_DATA)");
     let sample = reader.frame(0).unwrap();
     let frame = sample.frame;

@@ -9,7 +9,7 @@
 //! the model (default `models/default`). Prints p50 and p99 per mode.
 
 use kinehand_data::readers::open_dataset;
-use kinehand_data::shared_data_dir;
+use kinehand_data::require_data;
 use kinehand_depth::localize::{LocalizeConfig, Localizer};
 use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_estimator::{Estimate, Estimator, EstimatorOptions};
@@ -26,7 +26,7 @@ fn main() {
         .map(PathBuf::from)
         .unwrap_or_else(|| PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/default"));
     let mut est = Estimator::load(&dir, EstimatorOptions::default()).expect("model");
-    let reader = open_dataset(DatasetFormat::Nyu, &shared_data_dir().join("nyu")).expect("nyu");
+    let reader = open_dataset(DatasetFormat::Nyu, &require_data("nyu")).expect("nyu");
     let frame = reader.frame(0).unwrap().frame;
     let com = Localizer::new(LocalizeConfig::default())
         .automatic(&frame)

@@ -5,7 +5,7 @@
 //!     cargo run --release -p kinehand-benches --example localize_centres
 
 use kinehand_data::readers::{intrinsics_of, open_dataset};
-use kinehand_data::shared_data_dir;
+use kinehand_data::require_data;
 use kinehand_depth::localize::{LocalizeConfig, Localizer};
 use kinehand_depth::DepthFrame;
 use kinehand_hand::joint_map::DatasetFormat;
@@ -15,7 +15,7 @@ use kinehand_synth::{
 
 fn main() {
     let mut localizer = Localizer::new(LocalizeConfig::default());
-    let reader = open_dataset(DatasetFormat::Nyu, &shared_data_dir().join("nyu"))
+    let reader = open_dataset(DatasetFormat::Nyu, &require_data("nyu"))
         .expect("the shared NYU frame (set KINEHAND_DATA)");
     let nyu = reader.frame(0).expect("NYU frame 1").frame;
     println!(

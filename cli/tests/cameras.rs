@@ -27,7 +27,7 @@ fn run(args: &[&str], env: &[(&str, &str)]) -> Finished {
 #[cfg(feature = "freenect")]
 #[test]
 fn a_fakenect_dump_of_the_nyu_frame_gives_poses_through_libfreenect() {
-    let nyu = kinehand_data::shared_data_dir().join("nyu");
+    let nyu = kinehand_data::require_data("nyu");
     let dir = tempfile::tempdir().unwrap();
     let dump = dir.path().join("dump");
     let written = run(

@@ -6,8 +6,7 @@ use common::{kinehand, last_line};
 use std::path::PathBuf;
 
 fn nyu_labels() -> String {
-    kinehand_data::shared_data_dir()
-        .join("nyu/test_labels_uvd.txt")
+    kinehand_data::require_data("nyu/test_labels_uvd.txt")
         .display()
         .to_string()
 }

@@ -360,7 +360,7 @@ fn watch_sees_the_results_of_a_synthetic_camera_with_their_ground_truth_error() 
 
 #[test]
 fn replay_sends_nyu_frames_with_their_labels_as_ground_truth() {
-    let nyu = kinehand_data::shared_data_dir().join("nyu");
+    let nyu = kinehand_data::require_data("nyu");
     assert!(
         nyu.join("test_labels_uvd.txt").is_file(),
         "the NYU test folder is expected at {} (KINEHAND_DATA)",

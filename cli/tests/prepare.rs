@@ -79,10 +79,7 @@ fn check_transforms(s: &ShardSample) {
 // ---------------------------------------------------------------- NYU (real)
 
 fn nyu_root() -> String {
-    kinehand_data::shared_data_dir()
-        .join("nyu")
-        .display()
-        .to_string()
+    kinehand_data::require_data("nyu").display().to_string()
 }
 
 #[test]
@@ -120,7 +117,7 @@ fn the_real_nyu_frame_is_prepared_and_the_missing_ones_are_counted() {
     // ... and lies on the labels where the NYU map has a joint.
     let labels = kinehand_data::read_labels(
         DatasetFormat::Nyu,
-        &kinehand_data::shared_data_dir().join("nyu/test_labels_uvd.txt"),
+        &kinehand_data::require_data("nyu/test_labels_uvd.txt"),
     )
     .unwrap();
     let map = DatasetFormat::Nyu.joint_map();

@@ -188,7 +188,7 @@ fn demo_records_its_stream_with_settings_and_model() {
 
 #[test]
 fn a_dataset_folder_converts_into_a_recording() {
-    let nyu = kinehand_data::shared_data_dir().join("nyu");
+    let nyu = kinehand_data::require_data("nyu");
     let dir = tempfile::tempdir().unwrap();
     let path = dir.path().join("nyu.mcap");
     let convert = run(&[

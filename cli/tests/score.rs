@@ -8,8 +8,7 @@ use std::path::{Path, PathBuf};
 use std::process::Output;
 
 fn nyu(file: &str) -> String {
-    kinehand_data::shared_data_dir()
-        .join("nyu")
+    kinehand_data::require_data("nyu")
         .join(file)
         .display()
         .to_string()

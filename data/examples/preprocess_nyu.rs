@@ -4,7 +4,7 @@
 //!     cargo run --release -p kinehand-data --example preprocess_nyu -- [ITERATIONS]
 
 use kinehand_data::readers::open_dataset;
-use kinehand_data::shared_data_dir;
+use kinehand_data::require_data;
 use kinehand_depth::localize::{LocalizeConfig, Localizer};
 use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_hand::joint_map::DatasetFormat;
@@ -14,7 +14,7 @@ fn main() {
         .nth(1)
         .and_then(|a| a.parse().ok())
         .unwrap_or(200);
-    let reader = open_dataset(DatasetFormat::Nyu, &shared_data_dir().join("nyu"))
+    let reader = open_dataset(DatasetFormat::Nyu, &require_data("nyu"))
         .expect("the shared NYU frame (set KINEHAND_DATA)");
     let frame = reader.frame(0).expect("frame 1").frame;
     let com = Localizer::new(LocalizeConfig::default())

@@ -333,7 +333,7 @@ mod tests {
 
     #[test]
     fn the_shared_nyu_test_labels_parse_to_8252_frames() {
-        let path = crate::shared_data_dir().join("nyu/test_labels_uvd.txt");
+        let path = crate::require_data("nyu/test_labels_uvd.txt");
         let labels = read_labels(DatasetFormat::Nyu, &path)
             .unwrap_or_else(|e| panic!("{e} (set KINEHAND_DATA to the shared data folder)"));
         assert_eq!(labels.frames(), 8252);

@@ -1,6 +1,6 @@
 //! Localization and pre-processing on the real NYU test frame 1.
 
-use kinehand_data::{read_labels, shared_data_dir};
+use kinehand_data::{read_labels, require_data};
 use kinehand_depth::localize::{LocalizeConfig, Localizer};
 use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_depth::{DepthFrame, Intrinsics};
@@ -9,7 +9,7 @@ use nalgebra::Vector3;
 
 /// NYU frame 1 (RGB PNG, depth = G·256 + B) and its 14 labelled points.
 fn nyu_frame_1() -> (DepthFrame, Vec<Vector3<f64>>) {
-    let dir = shared_data_dir().join("nyu");
+    let dir = require_data("nyu");
     let img = image::open(dir.join("depth_1_0000001.png"))
         .expect("the shared NYU frame (set KINEHAND_DATA)")
         .to_rgb8();

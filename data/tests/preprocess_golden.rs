@@ -4,7 +4,7 @@
 //! trained on crops made this way, so a change must be deliberate and measured, not a side
 //! effect of making it faster.
 
-use kinehand_data::shared_data_dir;
+use kinehand_data::require_data;
 use kinehand_depth::preprocess::{Crop, CubeConfig, Preprocessor};
 use kinehand_depth::{DepthFrame, Intrinsics};
 use nalgebra::Vector3;
@@ -156,7 +156,7 @@ fn synthetic_scenes_give_the_recorded_crops() {
 
 #[test]
 fn nyu_frame_1_gives_the_recorded_crop() {
-    let dir = shared_data_dir().join("nyu");
+    let dir = require_data("nyu");
     let img = image::open(dir.join("depth_1_0000001.png"))
         .expect("the shared NYU frame (set KINEHAND_DATA)")
         .to_rgb8();

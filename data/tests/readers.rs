@@ -475,7 +475,7 @@ fn msra_rejects_truncated_and_bad_bins_and_count_mismatches() {
 
 #[test]
 fn the_real_nyu_test_frame_1_matches_its_label() {
-    let root = kinehand_data::shared_data_dir().join("nyu");
+    let root = kinehand_data::require_data("nyu");
     let r = open_dataset(DatasetFormat::Nyu, &root)
         .unwrap_or_else(|e| panic!("{e} (set KINEHAND_DATA to the shared data folder)"));
     assert_eq!(r.len(), 8252);

@@ -182,7 +182,7 @@ fn sheet(args: SheetArgs) -> Result<()> {
     // Tile 0: the real frame, found automatically, its 14 NYU labels as crosses.
     let root = args
         .nyu_root
-        .unwrap_or_else(|| kinehand_data::shared_data_dir().join("nyu"));
+        .map_or_else(|| kinehand_data::data_path("nyu"), Ok)?;
     let reader =
         kinehand_data::readers::open_dataset(kinehand_hand::joint_map::DatasetFormat::Nyu, &root)?;
     let real = reader.frame(0)?;
