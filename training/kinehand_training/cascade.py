@@ -155,15 +155,6 @@ class Cascade(nn.Module):
     def window(self, src: Tensor, t: Tensor, alpha: Tensor, s: Tensor, px: int) -> Tensor:
         return g.normalize_window(src, t, alpha, s, px, self.half_mm, self.window_mm)
 
-    def normalization(
-        self, x: Tensor, upto: int = 3
-    ) -> tuple[Tensor, Tensor, Tensor, Tensor, Tensor]:
-        """Run the enabled stages before stage `upto` (0 box, 1 rot, 2 scale, 3 param) and
-        return (half, quarter, t, alpha, s); a stage not run gives 0, 0, 1."""
-        half, quarter = self.sources(x)
-        t, alpha, s = self.estimates(quarter, upto)
-        return half, quarter, t, alpha, s
-
     def estimates(self, quarter: Tensor, upto: int = 3) -> tuple[Tensor, Tensor, Tensor]:
         """t, α, s of the enabled stages before stage `upto`, from the input pooled by 4."""
         B = quarter.size(0)
