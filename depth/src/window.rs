@@ -149,12 +149,18 @@ impl SourcePlanes {
     pub fn fill(&mut self, src: &[f32], n: usize) {
         let w = n + 2;
         self.n = n;
-        self.cells.clear();
+        // Every cell is written below (the border zero, the inside from `src`), so the
+        // buffer is not cleared first: a memset of the whole grid was an eighth of a fill and
+        // a 64-pixel window's instructions (callgrind, depth's `windows` example).
         self.cells.resize(w * w, [0.0; 2]);
+        self.cells[..w].fill([0.0; 2]);
+        self.cells[(w - 1) * w..].fill([0.0; 2]);
         for (row, dst) in src[..n * n]
             .chunks_exact(n)
             .zip(self.cells[w..].chunks_exact_mut(w))
         {
+            dst[0] = [0.0; 2];
+            dst[w - 1] = [0.0; 2];
             for (&v, d) in row.iter().zip(&mut dst[1..=n]) {
                 // Written as "measured" so that NaN is not.
                 let m = v < MEASURED_BELOW;
@@ -441,6 +447,38 @@ mod tests {
         };
         sample_window(&src, &away, &shape(32, 4), &mut out);
         assert!(out.iter().all(|&v| v == 1.0));
+    }
+
+    #[test]
+    fn planes_reused_for_another_image_sample_as_fresh_ones_do() {
+        // The buffer is not cleared between fills: its border and inside must still be the
+        // new image's, after a larger image and after a smaller one.
+        let image = |n: usize, k: usize| -> Vec<f32> {
+            (0..n * n)
+                .map(|i| {
+                    if (i + k) % 5 == 0 {
+                        1.0
+                    } else {
+                        ((i * 7 + k) % 11) as f32 / 20.0 - 0.25
+                    }
+                })
+                .collect()
+        };
+        let pose = WindowPose {
+            t_mm: [30.0, -10.0, 5.0],
+            alpha_rad: 0.4,
+            scale: 1.6,
+        };
+        let shape = shape(32, 1);
+        let mut reused = planes(&image(88, 1), 88);
+        for (n, k) in [(44, 2), (88, 3), (20, 4)] {
+            reused.fill(&image(n, k), n);
+            let (mut a, mut b) = (vec![0.0; 32 * 32], vec![0.0; 32 * 32]);
+            sample_window(&reused, &pose, &shape, &mut a);
+            sample_window(&planes(&image(n, k), n), &pose, &shape, &mut b);
+            assert_eq!(a, b, "{n}");
+            assert!(a.contains(&1.0) && a.iter().any(|&v| v < 1.0));
+        }
     }
 
     #[test]
