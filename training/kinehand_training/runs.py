@@ -46,8 +46,16 @@ def pack(run: Path, dest: Path) -> None:
     tmp = dest / "checkpoint.pt.tmp"
     torch.save(ck, tmp)
     os.replace(tmp, dest / "checkpoint.pt")
-    shutil.copyfile(run / "log.jsonl", dest / "log.jsonl")
     phase, step = position(ck)
+    # the log up to the checkpoint: the steps logged after it are trained again on resume
+    from .train import PHASES
+
+    kept = [
+        line
+        for line in (run / "log.jsonl").read_text().splitlines()
+        if (PHASES.index(json.loads(line)["phase"]), json.loads(line)["step"]) <= (phase, step)
+    ]
+    (dest / "log.jsonl").write_text("".join(x + "\n" for x in kept))
     (dest / "state.json").write_text(
         json.dumps({"phase": phase, "step": step, "args": ck["args"]}, indent=1, default=str) + "\n"
     )

@@ -12,6 +12,9 @@ def test_a_packed_run_resumes_where_it_stopped_and_ends_near_the_straight_run(tm
     write_shards(tmp_path / "d", 32)
     run(tmp_path, "straight", "param=30")
     run(tmp_path, "split", "param=30", ["--stop-after", "20"])
+    # a step logged after the checkpoint (a run killed between the two) is not carried
+    with (tmp_path / "split" / "log.jsonl").open("a") as f:
+        f.write(json.dumps({"phase": "param", "step": 25, "loss": 1.0}) + "\n")
     runs.pack(tmp_path / "split", tmp_path / "carried")
     state = json.loads((tmp_path / "carried" / "state.json").read_text())
     assert (state["phase"], state["step"]) == (3, 20)
@@ -22,9 +25,6 @@ def test_a_packed_run_resumes_where_it_stopped_and_ends_near_the_straight_run(tm
     # another machine: no run folder yet
     assert runs.unpack(tmp_path / "carried", tmp_path / "elsewhere")
     assert not runs.unpack(tmp_path / "carried", tmp_path / "elsewhere"), "not behind: kept"
-    (tmp_path / "elsewhere" / "log.jsonl").write_text(
-        (tmp_path / "carried" / "log.jsonl").read_text()
-    )
     log = run(tmp_path, "elsewhere", "param=30")
     assert [r["step"] for r in log] == [10, 20, 30], "the log shows the whole run"
     a = torch.load(tmp_path / "straight" / "checkpoint.pt", weights_only=False)
