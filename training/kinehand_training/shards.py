@@ -3,6 +3,7 @@
 
 import json
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -74,49 +75,58 @@ def pooled(images: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
     return half.half(), pool_depth(half, 2).half()
 
 
+def shards_of(root: Path, limit: int | None = None) -> Iterator[dict[str, np.ndarray]]:
+    """Each shard's arrays in order (memory-mapped, their rows checked against each other),
+    cut so that at most `limit` samples come in all."""
+    indices = shard_indices(root)
+    if not indices:
+        raise FileNotFoundError(f"{root}: no shard_NNNNN_images.npy files")
+    total = 0
+    for i in indices:
+        arrays = {a: np.load(root / f"shard_{i:05d}_{a}.npy", mmap_mode="r") for a in ARRAYS}
+        n = arrays["images"].shape[0]
+        for a, v in arrays.items():
+            if v.shape[0] != n:
+                raise ValueError(f"{root}: shard {i} array {a} has {v.shape[0]} rows, not {n}")
+        take = n if limit is None else min(n, limit - total)
+        yield {a: v[:take] for a, v in arrays.items()}
+        total += take
+        if limit is not None and total >= limit:
+            break
+
+
+def labels_of(parts: dict[str, list[np.ndarray]]) -> dict[str, torch.Tensor]:
+    """The label arrays of a set's shards, joined, as the two sets hold them."""
+    cat = {a: np.concatenate(parts[a]) for a in ARRAYS[1:]}
+    return {
+        "joints": torch.from_numpy(cat["joints_cube"].astype(np.float32)),
+        "subject": torch.from_numpy(cat["subject"].astype(np.int32)),
+        "params": torch.from_numpy(cat["params"].astype(np.float32)),
+        "has_params": torch.from_numpy(cat["has_params"].astype(bool)),
+    }
+
+
 def load_pooled(root: str | Path, limit: int | None = None) -> PooledSet:
     """Load every shard of `root` (at most `limit` samples) pooled, one shard at a time (the
     crops of a whole set never sit in memory)."""
     root = Path(root)
-    indices = shard_indices(root)
-    if not indices:
-        raise FileNotFoundError(f"{root}: no shard_NNNNN_images.npy files")
     parts: dict[str, list] = {a: [] for a in ("half", "quarter", *ARRAYS[1:])}
-    total = 0
     sample = None
-    for i in indices:
-        n = None
-        take = 0
-        for a in ARRAYS:
-            v = np.load(root / f"shard_{i:05d}_{a}.npy", mmap_mode="r")
-            if n is None:
-                n = v.shape[0]
-                take = n if limit is None else min(n, limit - total)
-            if v.shape[0] != n:
-                raise ValueError(f"{root}: shard {i} array {a} has {v.shape[0]} rows, not {n}")
-            if a == "images":
-                images = torch.from_numpy(np.array(v[:take]))
-                if sample is None:
-                    sample = images[:8].float().clone()
-                half, quarter = pooled(images)
-                parts["half"].append(half)
-                parts["quarter"].append(quarter)
-            else:
-                parts[a].append(np.array(v[:take]))
-        total += take
-        if limit is not None and total >= limit:
-            break
-    manifest = read_manifest(root)
-    cat = {a: np.concatenate(parts[a]) for a in ARRAYS[1:]}
+    for arrays in shards_of(root, limit):
+        images = torch.from_numpy(np.array(arrays["images"]))
+        if sample is None:
+            sample = images[:8].float().clone()
+        half, quarter = pooled(images)
+        parts["half"].append(half)
+        parts["quarter"].append(quarter)
+        for a in ARRAYS[1:]:
+            parts[a].append(np.array(arrays[a]))
     return PooledSet(
         half=torch.cat(parts["half"]),
         quarter=torch.cat(parts["quarter"]),
-        joints=torch.from_numpy(cat["joints_cube"].astype(np.float32)),
-        subject=torch.from_numpy(cat["subject"].astype(np.int32)),
-        params=torch.from_numpy(cat["params"].astype(np.float32)),
-        has_params=torch.from_numpy(cat["has_params"].astype(bool)),
+        **labels_of(parts),
         sample=sample,
-        manifest=manifest,
+        manifest=read_manifest(root),
     )
 
 
@@ -131,31 +141,14 @@ def read_manifest(root: Path) -> dict:
 def load(root: str | Path, limit: int | None = None) -> ShardSet:
     """Load every shard of `root` (at most `limit` samples)."""
     root = Path(root)
-    indices = shard_indices(root)
-    if not indices:
-        raise FileNotFoundError(f"{root}: no shard_NNNNN_images.npy files")
     parts: dict[str, list[np.ndarray]] = {a: [] for a in ARRAYS}
-    total = 0
-    for i in indices:
-        arrays = {a: np.load(root / f"shard_{i:05d}_{a}.npy") for a in ARRAYS}
-        n = arrays["images"].shape[0]
-        for a, v in arrays.items():
-            if v.shape[0] != n:
-                raise ValueError(f"{root}: shard {i} array {a} has {v.shape[0]} rows, not {n}")
-        take = n if limit is None else min(n, limit - total)
-        for a, v in arrays.items():
-            # float16 per shard: the whole set never sits in memory as float32
-            parts[a].append(v[:take].astype(np.float16) if a == "images" else v[:take])
-        total += take
-        if limit is not None and total >= limit:
-            break
-    manifest = read_manifest(root)
-    cat = {a: np.concatenate(v) for a, v in parts.items()}
+    for arrays in shards_of(root, limit):
+        # float16 per shard: the whole set never sits in memory as float32
+        parts["images"].append(arrays["images"].astype(np.float16))
+        for a in ARRAYS[1:]:
+            parts[a].append(np.array(arrays[a]))
     return ShardSet(
-        images=torch.from_numpy(cat["images"]),
-        joints=torch.from_numpy(cat["joints_cube"].astype(np.float32)),
-        subject=torch.from_numpy(cat["subject"].astype(np.int32)),
-        params=torch.from_numpy(cat["params"].astype(np.float32)),
-        has_params=torch.from_numpy(cat["has_params"].astype(bool)),
-        manifest=manifest,
+        images=torch.from_numpy(np.concatenate(parts["images"])),
+        **labels_of(parts),
+        manifest=read_manifest(root),
     )
