@@ -255,12 +255,44 @@ impl Synthesizer {
         index: u64,
         out: &mut SynthFrame,
     ) -> Result<()> {
-        let seed = self.config.seed;
-        let hand = self.sampler.sample(seed, subject, frame_seed, index);
-        self.render_into(&hand.params, &hand.arm, subject, frame_seed, index, out)?;
+        self.sample_and(subject, frame_seed, index, out, Self::render_into)
+    }
+
+    /// Samples frame `index`'s hand and renders it with `render` (whole or deferred).
+    fn sample_and(
+        &mut self,
+        subject: u32,
+        frame_seed: u64,
+        index: u64,
+        out: &mut SynthFrame,
+        render: fn(&mut Self, &HandParams, &ArmPose, u32, u64, u64, &mut SynthFrame) -> Result<()>,
+    ) -> Result<()> {
+        let hand = self
+            .sampler
+            .sample(self.config.seed, subject, frame_seed, index);
+        render(
+            self,
+            &hand.params,
+            &hand.arm,
+            subject,
+            frame_seed,
+            index,
+            out,
+        )?;
         out.gesture = hand.gesture;
         out.view = hand.view;
         Ok(())
+    }
+
+    /// The random stream `which` (noise, background) of frame `(subject, frame_seed, index)`.
+    fn frame_rng(&self, which: u64, subject: u32, frame_seed: u64, index: u64) -> SynthRng {
+        SynthRng::from_parts(&[
+            which,
+            self.config.seed,
+            u64::from(subject),
+            frame_seed,
+            index,
+        ])
     }
 
     /// A frame of the given hand Λ (camera frame) with the forearm at `arm`: rendered,
@@ -276,23 +308,15 @@ impl Synthesizer {
         index: u64,
         out: &mut SynthFrame,
     ) -> Result<()> {
-        let parts = [self.config.seed, u64::from(subject), frame_seed, index];
         let background = self.config.noise.background;
-        let mut rng =
-            SynthRng::from_parts(&[stream::NOISE, parts[0], parts[1], parts[2], parts[3]]);
+        let mut rng = self.frame_rng(stream::NOISE, subject, frame_seed, index);
+        let mut bg_rng = self.frame_rng(stream::BACKGROUND, subject, frame_seed, index);
         self.render_scene_into(
             params,
             arm,
             |joints, forearm_end| {
                 let bg = background.as_ref()?;
-                let mut rng = SynthRng::from_parts(&[
-                    stream::BACKGROUND,
-                    parts[0],
-                    parts[1],
-                    parts[2],
-                    parts[3],
-                ]);
-                Some(Background::sample(bg, joints, forearm_end, &mut rng))
+                Some(Background::sample(bg, joints, forearm_end, &mut bg_rng))
             },
             &mut rng,
             out,
@@ -317,12 +341,7 @@ impl Synthesizer {
         index: u64,
         out: &mut SynthFrame,
     ) -> Result<()> {
-        let seed = self.config.seed;
-        let hand = self.sampler.sample(seed, subject, frame_seed, index);
-        self.render_deferred(&hand.params, &hand.arm, subject, frame_seed, index, out)?;
-        out.gesture = hand.gesture;
-        out.view = hand.view;
-        Ok(())
+        self.sample_and(subject, frame_seed, index, out, Self::render_deferred)
     }
 
     /// [`Synthesizer::render_into`] as a deferred frame (see
@@ -336,18 +355,16 @@ impl Synthesizer {
         index: u64,
         out: &mut SynthFrame,
     ) -> Result<()> {
-        let parts = [self.config.seed, u64::from(subject), frame_seed, index];
-        let mut rng =
-            SynthRng::from_parts(&[stream::NOISE, parts[0], parts[1], parts[2], parts[3]]);
+        let mut rng = self.frame_rng(stream::NOISE, subject, frame_seed, index);
+        let mut bg_rng = self.frame_rng(stream::BACKGROUND, subject, frame_seed, index);
         self.deferred.clear();
         let joints = self.sampler.model().fkine(params);
         let shape = params.shape();
         self.renderer.render_with_arm(&joints, &shape, arm)?;
-        let scene = self.config.noise.background.as_ref().map(|bg| {
-            let mut rng =
-                SynthRng::from_parts(&[stream::BACKGROUND, parts[0], parts[1], parts[2], parts[3]]);
-            Background::sample(bg, &joints, self.renderer.forearm_end(), &mut rng)
-        });
+        let scene =
+            self.config.noise.background.as_ref().map(|bg| {
+                Background::sample(bg, &joints, self.renderer.forearm_end(), &mut bg_rng)
+            });
         match scene {
             Some(scene) if !scene.is_empty() => self.deferred.begin(
                 &self.config.noise,
