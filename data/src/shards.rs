@@ -497,31 +497,42 @@ params       <f4    (N, 61)        hand parameters (docs/DESIGN.md §2 order); N
 has_params   |u1    (N,)           1 where the params row is known, else 0
 ";
 
+/// An I/O error of `path`, as [`ShardError::Io`].
+fn io_error(path: &Path) -> impl FnOnce(std::io::Error) -> ShardError {
+    let path = path.to_path_buf();
+    move |source| ShardError::Io { path, source }
+}
+
+/// Writes `path` through `write` into `path.partial`, then renames it: a reader never sees
+/// a half-written array.
+fn write_via_partial(
+    path: &Path,
+    write: impl FnOnce(&Path, BufWriter<File>) -> Result<()>,
+) -> Result<()> {
+    let mut partial = path.as_os_str().to_owned();
+    partial.push(".partial");
+    let partial = PathBuf::from(partial);
+    let file = File::create(&partial).map_err(io_error(&partial))?;
+    write(&partial, BufWriter::new(file))?;
+    std::fs::rename(&partial, path).map_err(io_error(path))
+}
+
 fn write_npy<T: npyz::AutoSerialize>(
     path: &Path,
     shape: &[u64],
     data: impl IntoIterator<Item = T>,
 ) -> Result<()> {
-    let mut partial = path.as_os_str().to_owned();
-    partial.push(".partial");
-    let partial = PathBuf::from(partial);
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| ShardError::Io { path: p, source }
-    };
-    let file = File::create(&partial).map_err(io(&partial))?;
-    let mut w = {
+    write_via_partial(path, |partial, file| {
         use npyz::WriterBuilder;
-        npyz::WriteOptions::new()
+        let mut w = npyz::WriteOptions::new()
             .default_dtype()
             .shape(shape)
-            .writer(BufWriter::new(file))
+            .writer(file)
             .begin_nd()
-            .map_err(io(&partial))?
-    };
-    w.extend(data).map_err(io(&partial))?;
-    w.finish().map_err(io(&partial))?;
-    std::fs::rename(&partial, path).map_err(io(path))
+            .map_err(io_error(partial))?;
+        w.extend(data).map_err(io_error(partial))?;
+        w.finish().map_err(io_error(partial))
+    })
 }
 
 /// [`write_npy`] of `f32` rows (the images, most of a shard's bytes): the same header (npyz
@@ -531,44 +542,34 @@ fn write_npy_f32_rows<'a>(
     shape: &[u64],
     rows: impl IntoIterator<Item = &'a [f32]>,
 ) -> Result<()> {
-    use std::io::Write;
-    let mut partial = path.as_os_str().to_owned();
-    partial.push(".partial");
-    let partial = PathBuf::from(partial);
-    let io = |p: &Path| {
-        let p = p.to_path_buf();
-        move |source| ShardError::Io { path: p, source }
-    };
-    let file = File::create(&partial).map_err(io(&partial))?;
-    let mut w = {
+    write_via_partial(path, |partial, file| {
         use npyz::WriterBuilder;
-        npyz::WriteOptions::<f32>::new()
+        use std::io::Write;
+        let mut w = npyz::WriteOptions::<f32>::new()
             .default_dtype()
             .shape(shape)
-            .writer(BufWriter::new(file))
+            .writer(file)
             .write_header_only()
-            .map_err(io(&partial))?
-    };
-    let expected: u64 = shape.iter().product();
-    let (mut written, mut bytes) = (0u64, Vec::new());
-    for row in rows {
-        bytes.clear();
-        bytes.extend(row.iter().flat_map(|v| v.to_le_bytes()));
-        w.write_all(&bytes).map_err(io(&partial))?;
-        written += row.len() as u64;
-    }
-    if written != expected {
-        return Err(ShardError::Io {
-            path: partial,
-            source: std::io::Error::new(
-                std::io::ErrorKind::InvalidData,
-                format!("shape has {expected} item(s), but {written} item(s) were written!"),
-            ),
-        });
-    }
-    w.flush().map_err(io(&partial))?;
-    drop(w);
-    std::fs::rename(&partial, path).map_err(io(path))
+            .map_err(io_error(partial))?;
+        let expected: u64 = shape.iter().product();
+        let (mut written, mut bytes) = (0u64, Vec::new());
+        for row in rows {
+            bytes.clear();
+            bytes.extend(row.iter().flat_map(|v| v.to_le_bytes()));
+            w.write_all(&bytes).map_err(io_error(partial))?;
+            written += row.len() as u64;
+        }
+        if written != expected {
+            return Err(ShardError::Io {
+                path: partial.to_path_buf(),
+                source: std::io::Error::new(
+                    std::io::ErrorKind::InvalidData,
+                    format!("shape has {expected} item(s), but {written} item(s) were written!"),
+                ),
+            });
+        }
+        w.flush().map_err(io_error(partial))
+    })
 }
 
 fn read_npy<T: npyz::AutoSerialize + npyz::Deserialize>(
