@@ -89,15 +89,9 @@ impl RngCore for SynthRng {
 
     #[inline]
     fn next_u64(&mut self) -> u64 {
-        let s = &mut self.s;
+        let s = self.s;
         let result = s[0].wrapping_add(s[3]).rotate_left(23).wrapping_add(s[0]);
-        let t = s[1] << 17;
-        s[2] ^= s[0];
-        s[3] ^= s[1];
-        s[1] ^= s[2];
-        s[0] ^= s[3];
-        s[2] ^= t;
-        s[3] = s[3].rotate_left(45);
+        self.s = step(s);
         result
     }
 
